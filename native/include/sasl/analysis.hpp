@@ -1,0 +1,82 @@
+// Video -> per-frame predictions: the one pipeline that the CLI, the Python module and the tests
+// all use (design section 8).
+#pragma once
+#include <atomic>
+#include <functional>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "sasl/extract.hpp"
+#include "sasl/model.hpp"
+#include "sasl/video.hpp"
+
+namespace sasl {
+
+struct FramePrediction {
+  FrameFeatures features;
+  WristPrediction cells;  // zero cells when not processed or no model
+};
+
+// Progress: (frames done, frames expected or -1). Return false to cancel.
+using ProgressFn = std::function<bool(int, int)>;
+
+struct AnalysisOptions {
+  std::string backend = "cpu";
+  bool preload = false;
+  bool keep_features = false;      // keep the 40x30 images in the result
+  bool with_probabilities = true;
+  ProgressFn progress;
+  // Stage dumps: frames to dump (empty = none; {-1} = all) into dump_dir.
+  std::string dump_dir;
+  std::vector<int> dump_frames;
+};
+
+struct AnalysisResult {
+  std::vector<FramePrediction> frames;
+  double fps = 0;
+  cv::Size size;
+  double seconds = 0;  // wall time of extraction + prediction
+  int faces_found() const;
+  int processed() const;
+};
+
+// model may be null (extraction only).
+AnalysisResult analyse_video(const std::string& path, const ExtractionParams& params,
+                             const WristModel* model, const AnalysisOptions& options);
+
+// Writes the stage images of one frame as PNGs: DIR/frame_000012_1_face.png ... _6_features.png.
+void write_stage_images(const std::string& dir, int frame, const StageImages& st);
+
+// PRED.csv (design section 5), written to a temporary file and renamed.
+void write_predictions_csv(const std::string& path, const AnalysisResult& result);
+
+// Feature files (.saslfeat): our binary format, see docs/formats.md.
+void write_features_file(const std::string& path, const AnalysisResult& result,
+                         const ExtractionParams& params);
+struct FeatureFile {
+  ExtractionParams params;
+  std::vector<FrameFeatures> frames;  // every frame; features only for processed ones
+};
+FeatureFile read_features_file(const std::string& path);
+// libsvm text (design section 2): one line per processed frame, label then 1-based index:value.
+void write_libsvm_file(const std::string& path, const std::vector<FrameFeatures>& frames,
+                       const std::vector<int>& labels /* per frame, or empty for 0 */);
+
+// Labels CSV: frame,right_x,right_y,left_x,left_y (pixels) or frame,right_cell,left_cell.
+struct FrameLabel {
+  int frame = -1;
+  bool has_pixels = false;
+  double right_x = 0, right_y = 0, left_x = 0, left_y = 0;
+  int right_cell = 0, left_cell = 0;
+};
+std::vector<FrameLabel> read_labels_csv(const std::string& path);  // throws sasl::Error, naming line
+
+// Pairs processed frames with labels into training samples (cells from the frame's face box).
+std::vector<TrainingSample> make_samples(const FeatureFile& features, const std::vector<FrameLabel>& labels,
+                                         const GridParams& grid);
+
+// Atomic write helper: writes through fn to path + ".tmp-XXXX", then renames; removes on failure.
+void write_atomically(const std::string& path, const std::function<void(const std::string& tmp)>& fn);
+
+}  // namespace sasl

@@ -1,0 +1,65 @@
+// Per-frame feature extraction results and the backend interface (CPU now, CUDA later) that
+// produces them. Host code sees only these types; a backend hides how it computes them.
+#pragma once
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "sasl/params.hpp"
+
+namespace sasl {
+
+struct FrameFeatures {
+  int frame = 0;
+  bool face_found = false;   // a face was detected in this frame
+  cv::Rect face;             // detected face (empty when face_found is false)
+  cv::Rect face_used;        // face the frame was processed with (detected, or the last one found)
+  int motion_pixels = 0;     // pixels in the background-subtraction result
+  bool processed = false;    // passed the motion gate and had a face to work with
+  int cleaned_pixels = 0;    // pixels left after morphology
+  cv::Mat features;          // feature_height x feature_width CV_8U (0..255); empty when not processed
+};
+
+// Intermediate images, filled only when asked for (debug dumps, the Blender preview).
+struct StageImages {
+  cv::Mat face;         // input with the face box and nose patch drawn (BGR)
+  cv::Mat skin;         // binary skin mask
+  cv::Mat motion;       // binary motion mask (background subtraction)
+  cv::Mat moving_skin;  // skin AND motion
+  cv::Mat cleaned;      // after erode, open, dilate, and alignment
+  cv::Mat features;     // feature_height x feature_width
+};
+
+// One per video: holds the state that carries across frames (previous frames, the GMM, the
+// reference face for alignment). Frames must be fed in order.
+class Extractor {
+ public:
+  virtual ~Extractor() = default;
+  virtual FrameFeatures process(const cv::Mat& bgr, StageImages* stages = nullptr) = 0;
+};
+
+class Backend {
+ public:
+  virtual ~Backend() = default;
+  virtual std::string name() const = 0;
+  virtual std::unique_ptr<Extractor> make_extractor(const ExtractionParams& params) const = 0;
+};
+
+struct DeviceInfo {
+  int index;
+  std::string name;
+  size_t memory_bytes;
+  int compute_major, compute_minor;
+};
+
+std::vector<std::string> available_backends();         // "cpu" always; "cuda" when built and a device works
+std::vector<DeviceInfo> cuda_devices();                // empty without CUDA
+bool cuda_built();                                     // compiled with the CUDA toolkit
+std::unique_ptr<Backend> make_backend(const std::string& name);  // throws sasl::Error
+
+// The feature vector libsvm sees: the image row-major, scaled to [0,1].
+std::vector<float> feature_vector(const cv::Mat& features8u);
+
+}  // namespace sasl

@@ -1,0 +1,91 @@
+// The model artefact: both wrist SVMs (libsvm C-SVC, RBF) plus the extraction and grid parameters
+// they were trained with and a format version (design section 4). One file, `.saslmodel`.
+#pragma once
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "sasl/grid.hpp"
+#include "sasl/params.hpp"
+
+struct svm_model;  // libsvm
+
+namespace sasl {
+
+constexpr int kModelFormatVersion = 1;
+
+struct SvmParams {
+  double C = 512;            // thesis grid-search result
+  double gamma = 0.000122;   // thesis grid-search result
+  bool probability = true;   // libsvm -b 1: per-frame confidence
+  double cache_mb = 200;
+  double eps = 1e-3;
+  bool shrinking = true;
+};
+
+struct GridSearch {
+  bool enabled = false;
+  double log2c_begin = -5, log2c_end = 15, log2c_step = 2;   // libsvm grid.py's defaults
+  double log2g_begin = 3, log2g_end = -15, log2g_step = -2;
+  int folds = 5;
+  int threads = 0;  // 0 = all cores
+};
+
+struct WristPrediction {
+  int right_cell = 0, left_cell = 0;    // 1..cell_count
+  float right_conf = 0, left_conf = 0;  // probability of the chosen cell (0 without probability models)
+  std::vector<double> right_prob, left_prob;  // per cell 1..cell_count (index cell-1); empty without
+};
+
+class SvmHandle;  // owns one svm_model and the training data it points into
+
+class WristModel {
+ public:
+  WristModel();
+  ~WristModel();
+  WristModel(WristModel&&) noexcept;
+  WristModel& operator=(WristModel&&) noexcept;
+
+  static WristModel load(const std::string& path);  // throws sasl::Error (missing, corrupt, version)
+  void save(const std::string& path) const;          // temp file, then rename
+
+  WristPrediction predict(const std::vector<float>& features, bool with_probabilities = true) const;
+
+  ExtractionParams extraction;
+  GridParams grid;
+  SvmParams svm_right, svm_left;  // what each SVM was trained with (grid search may differ per wrist)
+  std::string info;               // free text: training data, date, accuracy
+
+  int feature_size() const { return extraction.feature_width * extraction.feature_height; }
+  int support_vectors_right() const;
+  int support_vectors_left() const;
+  const svm_model* right() const;
+  const svm_model* left() const;
+
+  // For training (train.cpp) only.
+  void set_svms(std::unique_ptr<SvmHandle> right, std::unique_ptr<SvmHandle> left);
+
+ private:
+  std::unique_ptr<SvmHandle> right_, left_;
+};
+
+// One labelled frame for training: features (0..255, feature_height x feature_width) and cells.
+struct TrainingSample {
+  std::vector<float> features;  // [0,1], size feature_size
+  int right_cell = 0, left_cell = 0;
+};
+
+struct TrainReport {
+  double right_cv_accuracy = -1, left_cv_accuracy = -1;  // percent, when grid search ran
+  double seconds = 0;
+};
+
+using LogFn = std::function<void(const std::string&)>;
+
+// Trains both SVMs. Checks parameters with svm_check_parameter first; libsvm's printing goes to log.
+WristModel train_model(const std::vector<TrainingSample>& samples, const ExtractionParams& extraction,
+                       const GridParams& grid, const SvmParams& svm, const GridSearch& search,
+                       const LogFn& log, TrainReport* report = nullptr);
+
+}  // namespace sasl

@@ -1,0 +1,37 @@
+// Frame sources: a video streamed frame by frame through OpenCV's videoio (memory does not grow
+// with video length), a raw YUV4MPEG2 (.y4m) file read without videoio, or either preloaded into
+// memory first (the thesis's "preload all frames" mode for fair timing).
+#pragma once
+#include <memory>
+#include <string>
+
+#include <opencv2/core.hpp>
+
+namespace sasl {
+
+class FrameSource {
+ public:
+  virtual ~FrameSource() = default;
+  virtual bool next(cv::Mat& bgr) = 0;  // false at the end; throws sasl::Error on a broken stream
+  virtual double fps() const = 0;
+  virtual int frame_count() const = 0;  // best estimate; -1 if unknown
+  virtual cv::Size size() const = 0;
+};
+
+// Throws sasl::Error with one clear line for a missing, unreadable, empty or non-video file.
+std::unique_ptr<FrameSource> open_video(const std::string& path, bool preload = false);
+
+// Writes frames as .y4m (C444 would be lossless, but C420jpeg is what players read; we write 444
+// so that round trips are exact). Used by tools and tests.
+class Y4mWriter {
+ public:
+  Y4mWriter(const std::string& path, cv::Size size, double fps);
+  ~Y4mWriter();
+  void write(const cv::Mat& bgr);
+  void close();  // renames the temporary file into place
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace sasl
