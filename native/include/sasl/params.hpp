@@ -28,8 +28,10 @@ struct ExtractionParams {
   bool face_reuse_last = true;       // a frame without a face uses the last face found
   // skin (nose hue histogram back-projection)
   double nose_patch = 10;            // nose patch side, px at 640x480
+  double nose_patch_face = 0;        // nose patch side as a fraction of face width; 0 = use nose_patch
   double nose_drop = 0.08;           // nose centre below the face centre, fraction of face height
   int hue_bin_width = 8;             // histogram bin width in OpenCV hue units (0..179)
+  int hue_spread = 0;                // widen each histogram bin to this many neighbours, circularly (hue 179 is next to 0)
   int skin_threshold = 60;           // back-projection value above which a pixel is skin (0..255)
   bool skin_sv_gate = false;         // ignore low-saturation / dark / blown-out pixels
   int skin_s_min = 40;               // saturation floor (0..255)

@@ -21,8 +21,8 @@ class FrameSource {
 // Throws sasl::Error with one clear line for a missing, unreadable, empty or non-video file.
 std::unique_ptr<FrameSource> open_video(const std::string& path, bool preload = false);
 
-// Writes frames as .y4m (C444 would be lossless, but C420jpeg is what players read; we write 444
-// so that round trips are exact). Used by tools and tests.
+// Writes frames as .y4m in 4:4:4 (no chroma subsampling, so a BGR -> y4m -> BGR round trip is
+// off by rounding only). Used by tools and tests.
 class Y4mWriter {
  public:
   Y4mWriter(const std::string& path, cv::Size size, double fps);

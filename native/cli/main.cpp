@@ -1,0 +1,400 @@
+// sasl: the command-line front end. Every subcommand is a thin layer over sasl_core; errors are
+// one line on stderr and a non-zero exit (1 bad input, 2 bad usage).
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <iostream>
+#include <map>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include <opencv2/core/utils/logger.hpp>
+
+#include "sasl/analysis.hpp"
+#include "sasl/error.hpp"
+#include "sasl/extract.hpp"
+#include "sasl/model.hpp"
+#include "sasl/version.hpp"
+
+namespace {
+
+using namespace sasl;
+
+struct UsageError : Error {
+  using Error::Error;
+};
+
+const char* kUsage = R"(usage: sasl <command> [options]
+
+commands:
+  extract VIDEO --out FEATURES   extract 40x30 moving-skin features (.saslfeat, or libsvm text
+                                 with --format libsvm); --dump-stages DIR [--frames LIST] writes
+                                 each stage as PNG
+  train --data FEATURES|VIDEO LABELS [--data ...] --out MODEL
+                                 train both wrist SVMs; --grid-search for C and gamma
+  predict VIDEO --model MODEL --out PRED.csv
+                                 predict the wrist cells of every frame
+  bench VIDEO...                 end-to-end frames per second (mean, minimum instantaneous)
+  params [--preset P]            list every extraction parameter with its value, unit and help
+  info                           version, backends and CUDA devices
+
+common options:
+  --preset default|mod|orig      extraction preset (predict: the model's unless given)
+  --set NAME=VALUE               override one parameter (repeatable; see `sasl params`)
+  --backend cpu|cuda             compute backend (default cpu)
+  --preload                      read every frame into memory first (the thesis's timing mode)
+  --quiet                        no summary or progress
+
+train options:
+  --C X --gamma X                SVM parameters (default 512, 0.000122: the thesis's)
+  --grid-search                  k-fold cross-validated search over log2 C and log2 gamma
+  --log2c BEGIN,END,STEP --log2g BEGIN,END,STEP --folds K --threads N
+  --no-probability               skip libsvm's probability model (faster training)
+  --info TEXT                    free text stored in the model
+)";
+
+struct Args {
+  std::string command;
+  std::vector<std::string> positional;
+  std::multimap<std::string, std::string> options;  // --name value (flags have "")
+  bool has(const std::string& k) const { return options.count(k) > 0; }
+  std::string get(const std::string& k, const std::string& def = "") const {
+    auto it = options.find(k);
+    return it == options.end() ? def : it->second;
+  }
+  std::vector<std::string> all(const std::string& k) const {
+    std::vector<std::string> v;
+    for (auto [a, b] = options.equal_range(k); a != b; ++a) v.push_back(a->second);
+    return v;
+  }
+};
+
+const std::vector<std::string> kFlags = {"--preload", "--quiet", "--grid-search", "--no-probability", "--help"};
+
+Args parse_args(int argc, char** argv) {
+  Args a;
+  if (argc < 2) throw UsageError("no command given (try sasl --help)");
+  a.command = argv[1];
+  for (int i = 2; i < argc; ++i) {
+    std::string s = argv[i];
+    if (s.rfind("--", 0) == 0) {
+      if (std::find(kFlags.begin(), kFlags.end(), s) != kFlags.end()) {
+        a.options.emplace(s, "");
+      } else if (s == "--data") {
+        if (i + 2 >= argc) throw UsageError("--data needs two values: FEATURES|VIDEO LABELS");
+        a.options.emplace(s, std::string(argv[i + 1]) + '\n' + argv[i + 2]);
+        i += 2;
+      } else {
+        if (i + 1 >= argc) throw UsageError(s + " needs a value");
+        a.options.emplace(s, argv[++i]);
+      }
+    } else {
+      a.positional.push_back(s);
+    }
+  }
+  return a;
+}
+
+void check_options(const Args& a, const std::vector<std::string>& allowed) {
+  for (const auto& [k, v] : a.options)
+    if (std::find(allowed.begin(), allowed.end(), k) == allowed.end())
+      throw UsageError("sasl " + a.command + ": unknown option " + k);
+}
+
+double parse_double(const std::string& name, const std::string& text) {
+  char* end = nullptr;
+  double v = std::strtod(text.c_str(), &end);
+  if (text.empty() || *end || !std::isfinite(v)) throw UsageError(name + ": '" + text + "' is not a number");
+  return v;
+}
+
+void parse_range(const std::string& name, const std::string& text, double& b, double& e, double& s) {
+  std::vector<double> v;
+  std::stringstream ss(text);
+  std::string part;
+  while (std::getline(ss, part, ',')) v.push_back(parse_double(name, part));
+  if (v.size() != 3 || v[2] == 0 || (v[1] - v[0]) * v[2] < 0)
+    throw UsageError(name + " needs BEGIN,END,STEP with STEP moving from BEGIN towards END");
+  b = v[0], e = v[1], s = v[2];
+}
+
+std::vector<int> parse_frames(const std::string& text) {
+  if (text.empty() || text == "all") return {-1};
+  std::vector<int> out;
+  std::stringstream ss(text);
+  std::string part;
+  while (std::getline(ss, part, ',')) {
+    const auto dash = part.find('-');
+    try {
+      if (dash == std::string::npos) {
+        out.push_back(std::stoi(part));
+      } else {
+        const int lo = std::stoi(part.substr(0, dash)), hi = std::stoi(part.substr(dash + 1));
+        if (hi < lo) throw UsageError("");
+        for (int f = lo; f <= hi; ++f) out.push_back(f);
+      }
+    } catch (const std::exception&) {
+      throw UsageError("--frames: '" + text + "' is not a list like 0,10,20-25");
+    }
+  }
+  return out;
+}
+
+// Extraction parameters: a preset (or a base), then --set overrides.
+ExtractionParams extraction_params(const Args& a, const ExtractionParams& base) {
+  ExtractionParams p = a.has("--preset") ? ExtractionParams::for_preset(parse_preset(a.get("--preset"))) : base;
+  for (const auto& kv : a.all("--set")) {
+    const auto eq = kv.find('=');
+    if (eq == std::string::npos) throw UsageError("--set needs NAME=VALUE, got '" + kv + "'");
+    set_param(p, kv.substr(0, eq), kv.substr(eq + 1));
+  }
+  return p;
+}
+
+ProgressFn progress_printer(const Args& a, const std::string& what) {
+  if (a.has("--quiet") || !isatty(STDERR_FILENO)) return {};
+  return [what](int done, int total) {
+    if (done % 10 == 0 || done == total) {
+      if (total > 0) std::fprintf(stderr, "\r%s: frame %d / %d", what.c_str(), done, total);
+      else std::fprintf(stderr, "\r%s: frame %d", what.c_str(), done);
+      if (done == total) std::fputc('\n', stderr);
+    }
+    return true;
+  };
+}
+
+void ensure_dir(const std::string& dir) {
+  struct stat st {};
+  if (stat(dir.c_str(), &st) == 0) {
+    if (!S_ISDIR(st.st_mode)) throw Error("'" + dir + "' exists and is not a folder");
+    return;
+  }
+  if (mkdir(dir.c_str(), 0755) != 0) throw Error("cannot create folder '" + dir + "': " + std::strerror(errno));
+}
+
+AnalysisOptions analysis_options(const Args& a, const std::string& what) {
+  AnalysisOptions o;
+  o.backend = a.get("--backend", "cpu");
+  o.preload = a.has("--preload");
+  o.progress = progress_printer(a, what);
+  if (a.has("--dump-stages")) {
+    o.dump_dir = a.get("--dump-stages");
+    ensure_dir(o.dump_dir);
+    o.dump_frames = parse_frames(a.get("--frames", "all"));
+  } else if (a.has("--frames")) {
+    throw UsageError("--frames only goes with --dump-stages");
+  }
+  return o;
+}
+
+void print_summary(const std::string& video, const AnalysisResult& r, const char* preset) {
+  int nonempty = 0, processed = r.processed();
+  for (const auto& f : r.frames) nonempty += f.features.processed && f.features.cleaned_pixels > 0;
+  std::printf("%s: %zu frames %dx%d @ %.2f fps, preset %s\n", video.c_str(), r.frames.size(), r.size.width,
+              r.size.height, r.fps, preset);
+  std::printf("  faces found %d/%zu (%.1f%%), processed (motion gate) %d, non-empty cleaned image %d/%d (%.1f%%)\n",
+              r.faces_found(), r.frames.size(), 100.0 * r.faces_found() / r.frames.size(), processed, nonempty,
+              processed, processed ? 100.0 * nonempty / processed : 0.0);
+  std::printf("  %.2f s, %.1f frames/s end to end\n", r.seconds, r.frames.size() / std::max(r.seconds, 1e-9));
+}
+
+int cmd_extract(const Args& a) {
+  check_options(a, {"--out", "--format", "--preset", "--set", "--backend", "--preload", "--quiet", "--dump-stages", "--frames"});
+  if (a.positional.size() != 1) throw UsageError("sasl extract needs exactly one VIDEO");
+  if (!a.has("--out") && !a.has("--dump-stages")) throw UsageError("sasl extract needs --out FEATURES or --dump-stages DIR");
+  const std::string format = a.get("--format", "saslfeat");
+  if (format != "saslfeat" && format != "libsvm") throw UsageError("--format is saslfeat or libsvm");
+  const ExtractionParams p = extraction_params(a, ExtractionParams::for_preset(Preset::Default));
+  AnalysisOptions o = analysis_options(a, "extract");
+  o.keep_features = true;
+  const AnalysisResult r = analyse_video(a.positional[0], p, nullptr, o);
+  if (a.has("--out")) {
+    if (format == "libsvm") {
+      std::vector<FrameFeatures> frames;
+      for (const auto& f : r.frames) frames.push_back(f.features);
+      write_libsvm_file(a.get("--out"), frames, {});
+    } else {
+      write_features_file(a.get("--out"), r, p);
+    }
+  }
+  if (!a.has("--quiet")) print_summary(a.positional[0], r, preset_name(p.preset));
+  return 0;
+}
+
+int cmd_train(const Args& a) {
+  check_options(a, {"--data", "--out", "--preset", "--set", "--backend", "--preload", "--quiet", "--C", "--gamma",
+                    "--grid-search", "--log2c", "--log2g", "--folds", "--threads", "--no-probability", "--info"});
+  if (!a.positional.empty()) throw UsageError("sasl train takes its inputs as --data FEATURES|VIDEO LABELS");
+  const auto data = a.all("--data");
+  if (data.empty()) throw UsageError("sasl train needs at least one --data FEATURES|VIDEO LABELS");
+  if (!a.has("--out")) throw UsageError("sasl train needs --out MODEL");
+
+  SvmParams svm;
+  if (a.has("--C")) svm.C = parse_double("--C", a.get("--C"));
+  if (a.has("--gamma")) svm.gamma = parse_double("--gamma", a.get("--gamma"));
+  svm.probability = !a.has("--no-probability");
+  GridSearch search;
+  search.enabled = a.has("--grid-search");
+  if (a.has("--log2c")) parse_range("--log2c", a.get("--log2c"), search.log2c_begin, search.log2c_end, search.log2c_step);
+  if (a.has("--log2g")) parse_range("--log2g", a.get("--log2g"), search.log2g_begin, search.log2g_end, search.log2g_step);
+  if (a.has("--folds")) search.folds = static_cast<int>(parse_double("--folds", a.get("--folds")));
+  if (a.has("--threads")) search.threads = static_cast<int>(parse_double("--threads", a.get("--threads")));
+  if (search.folds < 2) throw UsageError("--folds must be 2 or more");
+
+  const ExtractionParams wanted = extraction_params(a, ExtractionParams::for_preset(Preset::Default));
+  const GridParams grid;
+  std::vector<TrainingSample> samples;
+  bool have_params = false;
+  ExtractionParams params = wanted;
+  for (const auto& pair : data) {
+    const auto nl = pair.find('\n');
+    const std::string source = pair.substr(0, nl), labels_path = pair.substr(nl + 1);
+    const auto labels = read_labels_csv(labels_path);
+    FeatureFile ff;
+    if (source.size() > 9 && source.substr(source.size() - 9) == ".saslfeat") {
+      ff = read_features_file(source);
+    } else {
+      AnalysisOptions o = analysis_options(a, "extract " + source);
+      o.keep_features = true;
+      const AnalysisResult r = analyse_video(source, wanted, nullptr, o);
+      ff.params = wanted;
+      for (const auto& f : r.frames) ff.frames.push_back(f.features);
+    }
+    if (have_params) {
+      const std::string diff = describe_differences(params, ff.params);
+      if (!diff.empty()) throw Error("'" + source + "' was extracted with other settings than the first input: " + diff);
+    }
+    params = ff.params;
+    have_params = true;
+    auto s = make_samples(ff, labels, grid);
+    if (!a.has("--quiet")) std::printf("%s: %zu labelled processed frames\n", source.c_str(), s.size());
+    samples.insert(samples.end(), std::make_move_iterator(s.begin()), std::make_move_iterator(s.end()));
+  }
+  const bool quiet = a.has("--quiet");
+  TrainReport report;
+  WristModel model = train_model(samples, params, grid, svm, search,
+                                 [quiet](const std::string& line) {
+                                   if (!quiet) std::fprintf(stderr, "%s", line.c_str());
+                                 },
+                                 &report);
+  model.info = a.get("--info", "trained by sasl train on " + std::to_string(samples.size()) + " frames");
+  model.save(a.get("--out"));
+  if (!quiet) {
+    std::printf("trained on %zu frames in %.1f s: right C=%g gamma=%g (%d SVs), left C=%g gamma=%g (%d SVs)\n",
+                samples.size(), report.seconds, model.svm_right.C, model.svm_right.gamma, model.support_vectors_right(),
+                model.svm_left.C, model.svm_left.gamma, model.support_vectors_left());
+    if (report.right_cv_accuracy >= 0)
+      std::printf("cross-validation accuracy: right %.1f%%, left %.1f%%\n", report.right_cv_accuracy, report.left_cv_accuracy);
+    std::printf("wrote %s\n", a.get("--out").c_str());
+  }
+  return 0;
+}
+
+int cmd_predict(const Args& a) {
+  check_options(a, {"--model", "--out", "--preset", "--set", "--backend", "--preload", "--quiet", "--dump-stages", "--frames"});
+  if (a.positional.size() != 1) throw UsageError("sasl predict needs exactly one VIDEO");
+  if (!a.has("--model")) throw UsageError("sasl predict needs --model MODEL");
+  if (!a.has("--out")) throw UsageError("sasl predict needs --out PRED.csv");
+  const WristModel model = WristModel::load(a.get("--model"));
+  const ExtractionParams p = extraction_params(a, model.extraction);
+  const std::string diff = describe_differences(model.extraction, p);
+  if (!diff.empty() && !a.has("--quiet"))
+    std::fprintf(stderr, "note: predicting with settings other than the model was trained with: %s\n", diff.c_str());
+  const AnalysisResult r = analyse_video(a.positional[0], p, &model, analysis_options(a, "predict"));
+  write_predictions_csv(a.get("--out"), r);
+  if (!a.has("--quiet")) {
+    print_summary(a.positional[0], r, preset_name(p.preset));
+    std::printf("  wrote %s\n", a.get("--out").c_str());
+  }
+  return 0;
+}
+
+int cmd_bench(const Args& a) {
+  check_options(a, {"--preset", "--set", "--backend", "--preload", "--quiet", "--model"});
+  if (a.positional.empty()) throw UsageError("sasl bench needs at least one VIDEO");
+  std::unique_ptr<WristModel> model;
+  if (a.has("--model")) model = std::make_unique<WristModel>(WristModel::load(a.get("--model")));
+  const ExtractionParams p = extraction_params(a, model ? model->extraction : ExtractionParams::for_preset(Preset::Default));
+  std::printf("%-40s %8s %8s %12s %12s\n", "video", "frames", "seconds", "mean fps", "min inst fps");
+  for (const auto& video : a.positional) {
+    AnalysisOptions o;
+    o.backend = a.get("--backend", "cpu");
+    o.preload = a.has("--preload");
+    auto last = std::chrono::steady_clock::now();
+    double worst = 0;
+    o.progress = [&](int, int) {
+      const auto now = std::chrono::steady_clock::now();
+      worst = std::max(worst, std::chrono::duration<double>(now - last).count());
+      last = now;
+      return true;
+    };
+    const AnalysisResult r = analyse_video(video, p, model.get(), o);
+    std::printf("%-40s %8zu %8.3f %12.1f %12.1f\n", video.c_str(), r.frames.size(), r.seconds,
+                r.frames.size() / std::max(r.seconds, 1e-9), worst > 0 ? 1.0 / worst : 0.0);
+  }
+  return 0;
+}
+
+int cmd_params(const Args& a) {
+  check_options(a, {"--preset", "--set"});
+  const ExtractionParams p = extraction_params(a, ExtractionParams::for_preset(Preset::Default));
+  std::printf("preset %s\n", preset_name(p.preset));
+  std::string group;
+  for (const auto& info : param_table()) {
+    if (group != info.group) std::printf("[%s]\n", (group = info.group).c_str());
+    std::printf("  %-22s %-12s %-18s %s\n", info.name, get_param(p, info.name).c_str(), info.unit, info.help);
+  }
+  return 0;
+}
+
+int cmd_info(const Args& a) {
+  check_options(a, {});
+  std::printf("sasl %s\n", SASL_VERSION);
+  std::string backends;
+  for (const auto& b : available_backends()) backends += (backends.empty() ? "" : ", ") + b;
+  std::printf("backends: %s\n", backends.c_str());
+  std::printf("CUDA built: %s\n", cuda_built() ? "yes" : "no");
+  for (const auto& d : cuda_devices())
+    std::printf("CUDA device %d: %s, %.1f GiB, compute %d.%d\n", d.index, d.name.c_str(), d.memory_bytes / 1073741824.0,
+                d.compute_major, d.compute_minor);
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  cv::utils::logging::setLogLevel(cv::utils::logging::LOG_LEVEL_SILENT);
+  try {
+    if (argc >= 2 && (std::strcmp(argv[1], "--help") == 0 || std::strcmp(argv[1], "-h") == 0 ||
+                      std::strcmp(argv[1], "help") == 0)) {
+      std::fputs(kUsage, stdout);
+      return 0;
+    }
+    const Args a = parse_args(argc, argv);
+    if (a.has("--help")) {
+      std::fputs(kUsage, stdout);
+      return 0;
+    }
+    if (a.command == "extract") return cmd_extract(a);
+    if (a.command == "train") return cmd_train(a);
+    if (a.command == "predict") return cmd_predict(a);
+    if (a.command == "bench") return cmd_bench(a);
+    if (a.command == "params") return cmd_params(a);
+    if (a.command == "info") return cmd_info(a);
+    throw UsageError("unknown command '" + a.command + "' (try sasl --help)");
+  } catch (const UsageError& e) {
+    std::fprintf(stderr, "sasl: %s\n", e.what());
+    return 2;
+  } catch (const std::exception& e) {
+    std::string line = e.what();  // cv::Exception texts span lines: keep the promise of one line
+    std::replace(line.begin(), line.end(), '\n', ' ');
+    std::fprintf(stderr, "sasl: error: %s\n", line.c_str());
+    return 1;
+  }
+}

@@ -1,0 +1,244 @@
+// sasl._core: the compiled module Blender's Python talks to (through addon/bridge.py only).
+// Native work runs with the GIL released; the progress callback takes it back briefly.
+#include <pybind11/functional.h>
+#include <pybind11/numpy.h>
+#include <pybind11/pybind11.h>
+#include <pybind11/stl.h>
+
+#include <opencv2/core/utils/logger.hpp>
+
+#include "sasl/analysis.hpp"
+#include "sasl/error.hpp"
+#include "sasl/extract.hpp"
+#include "sasl/model.hpp"
+#include "sasl/version.hpp"
+
+namespace py = pybind11;
+using namespace sasl;
+
+namespace {
+
+ExtractionParams params_from(const std::string& preset, const std::map<std::string, std::string>& overrides,
+                             const WristModel* model) {
+  ExtractionParams p = !preset.empty() ? ExtractionParams::for_preset(parse_preset(preset))
+                       : model       ? model->extraction
+                                     : ExtractionParams::for_preset(Preset::Default);
+  for (const auto& [k, v] : overrides) set_param(p, k, v);
+  return p;
+}
+
+template <typename T>
+py::array_t<T> column(const AnalysisResult& r, T (*get)(const FramePrediction&)) {
+  py::array_t<T> a(static_cast<py::ssize_t>(r.frames.size()));
+  auto m = a.template mutable_unchecked<1>();
+  for (size_t i = 0; i < r.frames.size(); ++i) m(i) = get(r.frames[i]);
+  return a;
+}
+
+py::dict to_python(const AnalysisResult& r, const WristModel* model, bool with_features) {
+  const auto n = static_cast<py::ssize_t>(r.frames.size());
+  py::array_t<int32_t> faces({n, py::ssize_t(4)});
+  auto fm = faces.mutable_unchecked<2>();
+  for (py::ssize_t i = 0; i < n; ++i) {
+    const auto& f = r.frames[i].features;
+    const cv::Rect b = f.face_found ? f.face : cv::Rect(-1, -1, 0, 0);
+    fm(i, 0) = b.x, fm(i, 1) = b.y, fm(i, 2) = b.width, fm(i, 3) = b.height;
+  }
+  py::dict d;
+  d["frame_count"] = r.frames.size();
+  d["fps"] = r.fps;
+  d["width"] = r.size.width;
+  d["height"] = r.size.height;
+  d["seconds"] = r.seconds;
+  d["faces"] = faces;
+  d["face_found"] = column<bool>(r, [](const FramePrediction& f) { return f.features.face_found; });
+  d["processed"] = column<bool>(r, [](const FramePrediction& f) { return f.features.processed; });
+  d["moving_pixels"] = column<int32_t>(r, [](const FramePrediction& f) { return int32_t(f.features.motion_pixels); });
+  d["cleaned_pixels"] = column<int32_t>(r, [](const FramePrediction& f) { return int32_t(f.features.cleaned_pixels); });
+  d["right_cell"] = column<int32_t>(r, [](const FramePrediction& f) { return int32_t(f.cells.right_cell); });
+  d["left_cell"] = column<int32_t>(r, [](const FramePrediction& f) { return int32_t(f.cells.left_cell); });
+  d["right_conf"] = column<float>(r, [](const FramePrediction& f) { return f.cells.right_conf; });
+  d["left_conf"] = column<float>(r, [](const FramePrediction& f) { return f.cells.left_conf; });
+  if (model) {
+    const py::ssize_t cells = model->grid.cell_count();
+    py::array_t<float> rp({n, cells}), lp({n, cells});
+    auto rm = rp.mutable_unchecked<2>();
+    auto lm = lp.mutable_unchecked<2>();
+    for (py::ssize_t i = 0; i < n; ++i)
+      for (py::ssize_t c = 0; c < cells; ++c) {
+        const auto& w = r.frames[i].cells;
+        rm(i, c) = c < py::ssize_t(w.right_prob.size()) ? float(w.right_prob[c]) : 0.f;
+        lm(i, c) = c < py::ssize_t(w.left_prob.size()) ? float(w.left_prob[c]) : 0.f;
+      }
+    d["right_prob"] = rp;
+    d["left_prob"] = lp;
+  }
+  if (with_features) {
+    py::list feats;
+    for (const auto& f : r.frames) {
+      if (f.features.features.empty()) {
+        feats.append(py::none());
+      } else {
+        const cv::Mat& m = f.features.features;
+        py::array_t<uint8_t> a({m.rows, m.cols});
+        for (int y = 0; y < m.rows; ++y) std::memcpy(a.mutable_data(y, 0), m.ptr(y), m.cols);
+        feats.append(a);
+      }
+    }
+    d["features"] = feats;
+  }
+  return d;
+}
+
+py::array_t<uint8_t> to_numpy(const cv::Mat& m) {
+  if (m.empty()) return py::array_t<uint8_t>();
+  const int ch = m.channels();
+  std::vector<py::ssize_t> shape = {m.rows, m.cols};
+  if (ch > 1) shape.push_back(ch);
+  py::array_t<uint8_t> a(shape);
+  for (int y = 0; y < m.rows; ++y) std::memcpy(a.mutable_data() + size_t(y) * m.cols * ch, m.ptr(y), size_t(m.cols) * ch);
+  return a;
+}
+
+// Wraps a Python progress callable so native code can call it from a thread without the GIL.
+ProgressFn progress_from(py::object callback) {
+  if (callback.is_none()) return {};
+  return [callback](int done, int total) {
+    py::gil_scoped_acquire gil;
+    py::object r = callback(done, total);
+    return r.is_none() || r.cast<bool>();
+  };
+}
+
+}  // namespace
+
+PYBIND11_MODULE(_core, m) {
+  m.doc() = "sasl-avatar native core: video -> moving-skin features -> wrist grid cells";
+  cv::utils::logging::setLogLevel(cv::utils::logging::LOG_LEVEL_SILENT);
+  static py::exception<Error> error(m, "Error");
+  py::register_exception<Cancelled>(m, "Cancelled", error.ptr());
+  py::register_exception_translator([](std::exception_ptr p) {
+    try {
+      if (p) std::rethrow_exception(p);
+    } catch (const Cancelled& e) {
+      throw;
+    } catch (const Error& e) {
+      error(e.what());
+    } catch (const cv::Exception& e) {
+      error((std::string("OpenCV: ") + e.what()).c_str());
+    }
+  });
+
+  m.attr("__version__") = SASL_VERSION;
+  m.def("has_cuda", [] { return std::find(available_backends().begin(), available_backends().end(), "cuda") != available_backends().end(); },
+        "True when the CUDA backend can be used");
+  m.def("available_backends", &available_backends);
+  m.def("cuda_built", &cuda_built);
+  m.def("cuda_devices", [] {
+    py::list out;
+    for (const auto& d : cuda_devices()) {
+      py::dict e;
+      e["index"] = d.index, e["name"] = d.name, e["memory_bytes"] = d.memory_bytes;
+      e["compute_capability"] = py::make_tuple(d.compute_major, d.compute_minor);
+      out.append(e);
+    }
+    return out;
+  });
+  m.def("presets", [] { return std::vector<std::string>{"default", "mod", "orig"}; });
+  m.def("param_table", [] {
+    py::list out;
+    const char* kinds[] = {"bool", "int", "float", "enum", "string"};
+    for (const auto& i : param_table()) {
+      py::dict e;
+      e["name"] = i.name, e["kind"] = kinds[int(i.kind)], e["unit"] = i.unit, e["group"] = i.group;
+      e["help"] = i.help, e["min"] = i.min, e["max"] = i.max, e["choices"] = i.choices;
+      out.append(e);
+    }
+    return out;
+  }, "Every extraction parameter: name, kind, unit, group, help, range, enum choices");
+  m.def("preset_params", [](const std::string& preset) { return to_map(ExtractionParams::for_preset(parse_preset(preset))); },
+        py::arg("preset") = "default", "Parameter values (as text) of a preset");
+
+  py::class_<WristModel>(m, "Model")
+      .def_static("load", &WristModel::load, py::arg("path"), py::call_guard<py::gil_scoped_release>())
+      .def("save", &WristModel::save, py::arg("path"))
+      .def_property_readonly("params", [](const WristModel& w) { return to_map(w.extraction); })
+      .def_property_readonly("preset", [](const WristModel& w) { return std::string(preset_name(w.extraction.preset)); })
+      .def_property_readonly("cell_count", [](const WristModel& w) { return w.grid.cell_count(); })
+      .def_property_readonly("grid", [](const WristModel& w) {
+        py::dict g;
+        g["cols"] = w.grid.cols, g["rows"] = w.grid.rows, g["cell_per_face"] = w.grid.cell_per_face;
+        g["origin_left"] = w.grid.origin_left, g["origin_up"] = w.grid.origin_up;
+        return g;
+      })
+      .def_property_readonly("info", [](const WristModel& w) { return w.info; })
+      .def_property_readonly("support_vectors", [](const WristModel& w) {
+        return py::make_tuple(w.support_vectors_right(), w.support_vectors_left());
+      });
+
+  m.def(
+      "analyse",
+      [](const std::string& video, const WristModel* model, const std::string& preset,
+         const std::map<std::string, std::string>& params, const std::string& backend, bool preload, py::object progress,
+         bool with_features) {
+        const ExtractionParams p = params_from(preset, params, model);
+        AnalysisOptions o;
+        o.backend = backend;
+        o.preload = preload;
+        o.keep_features = with_features;
+        o.progress = progress_from(progress);
+        AnalysisResult r;
+        {
+          py::gil_scoped_release release;
+          r = analyse_video(video, p, model, o);
+        }
+        return to_python(r, model, with_features);
+      },
+      py::arg("video"), py::arg("model") = nullptr, py::arg("preset") = "", py::arg("params") = std::map<std::string, std::string>{},
+      py::arg("backend") = "cpu", py::arg("preload") = false, py::arg("progress") = py::none(), py::arg("with_features") = false,
+      "Analyse a video. model may be None (extraction only). progress(done, total) -> False cancels "
+      "(raises Cancelled). Returns a dict of NumPy arrays, one row per frame.");
+
+  m.def(
+      "stage_images",
+      [](const std::string& video, int frame, const std::string& preset, const std::map<std::string, std::string>& params,
+         const WristModel* model, const std::string& backend) {
+        const ExtractionParams p = params_from(preset, params, model);
+        StageImages st;
+        FrameFeatures f;
+        WristPrediction w;
+        {
+          py::gil_scoped_release release;
+          if (frame < 0) throw Error("frame must be 0 or more");
+          auto source = open_video(video);
+          auto ex = make_backend(backend)->make_extractor(p);
+          cv::Mat img;
+          // Stage images depend on earlier frames (motion, alignment): run up to the frame.
+          for (int i = 0; i <= frame; ++i) {
+            if (!source->next(img)) throw Error("video '" + video + "' has only " + std::to_string(i) + " frames");
+            f = ex->process(img, i == frame ? &st : nullptr);
+          }
+          if (model && f.processed) w = model->predict(feature_vector(f.features), false);
+        }
+        py::dict d;
+        d["face"] = to_numpy(st.face), d["skin"] = to_numpy(st.skin), d["motion"] = to_numpy(st.motion);
+        d["moving_skin"] = to_numpy(st.moving_skin), d["cleaned"] = to_numpy(st.cleaned), d["features"] = to_numpy(st.features);
+        d["face_found"] = f.face_found, d["processed"] = f.processed, d["moving_pixels"] = f.motion_pixels;
+        d["face_box"] = py::make_tuple(f.face_used.x, f.face_used.y, f.face_used.width, f.face_used.height);
+        d["right_cell"] = w.right_cell, d["left_cell"] = w.left_cell;
+        return d;
+      },
+      py::arg("video"), py::arg("frame"), py::arg("preset") = "", py::arg("params") = std::map<std::string, std::string>{},
+      py::arg("model") = nullptr, py::arg("backend") = "cpu",
+      "Stage images (face, skin, motion, moving_skin, cleaned, features) of one frame as NumPy arrays");
+
+  m.def("cell_centre", [](int cell, std::tuple<double, double, double, double> face) {
+    const auto [x, y, w, h] = face;
+    const cv::Point2d c = sasl::cell_centre(GridParams{}, {x, y, w, h}, cell);
+    return py::make_tuple(c.x, c.y);
+  }, py::arg("cell"), py::arg("face"));
+  m.def("pixel_to_cell", [](double px, double py_, std::tuple<double, double, double, double> face) {
+    const auto [x, y, w, h] = face;
+    return sasl::pixel_to_cell(GridParams{}, {x, y, w, h}, {px, py_});
+  }, py::arg("x"), py::arg("y"), py::arg("face"));
+}

@@ -1,0 +1,55 @@
+// Backend selection at run time. CUDA appears only when it was compiled in and a device answers.
+#include <opencv2/core.hpp>
+
+#include "cpu_backend.hpp"
+#include "sasl/error.hpp"
+
+namespace sasl {
+
+#ifdef SASL_HAVE_CUDA
+std::vector<DeviceInfo> cuda_devices_impl();  // cuda/devices.cu
+#endif
+
+bool cuda_built() {
+#ifdef SASL_HAVE_CUDA
+  return true;
+#else
+  return false;
+#endif
+}
+
+std::vector<DeviceInfo> cuda_devices() {
+#ifdef SASL_HAVE_CUDA
+  return cuda_devices_impl();
+#else
+  return {};
+#endif
+}
+
+std::vector<std::string> available_backends() {
+  // The CUDA extractor is not written yet (its own issue): CUDA devices are listed by
+  // cuda_devices() but no "cuda" backend is offered until it exists.
+  return {"cpu"};
+}
+
+std::unique_ptr<Backend> make_backend(const std::string& name) {
+  if (name == "cpu") return std::make_unique<CpuBackend>();
+  if (name == "cuda") {
+    if (!cuda_built()) throw Error("backend 'cuda' is not available: this build has no CUDA support (use --backend cpu)");
+    if (cuda_devices().empty()) throw Error("backend 'cuda' is not available: no CUDA device found (use --backend cpu)");
+    throw Error("backend 'cuda' is not available yet: the CUDA extractor is not implemented in this version (use --backend cpu)");
+  }
+  throw Error("unknown backend '" + name + "' (available: cpu)");
+}
+
+std::vector<float> feature_vector(const cv::Mat& features8u) {
+  std::vector<float> v;
+  v.reserve(features8u.total());
+  for (int r = 0; r < features8u.rows; ++r) {
+    const uchar* row = features8u.ptr<uchar>(r);
+    for (int c = 0; c < features8u.cols; ++c) v.push_back(row[c] / 255.0f);
+  }
+  return v;
+}
+
+}  // namespace sasl

@@ -1,0 +1,284 @@
+// Files the pipeline reads and writes: stage PNGs, PRED.csv, feature files, libsvm text, labels.
+#include <unistd.h>
+
+#include <cstdio>
+#include <cstring>
+#include <fstream>
+#include <map>
+#include <sstream>
+
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "sasl/analysis.hpp"
+#include "sasl/error.hpp"
+#include "sasl/grid.hpp"
+
+namespace sasl {
+
+void write_atomically(const std::string& path, const std::function<void(const std::string& tmp)>& fn) {
+  const std::string tmp = path + ".tmp-" + std::to_string(::getpid());
+  try {
+    fn(tmp);
+  } catch (...) {
+    std::remove(tmp.c_str());
+    throw;
+  }
+  if (std::rename(tmp.c_str(), path.c_str()) != 0) {
+    std::remove(tmp.c_str());
+    throw Error("cannot write '" + path + "': " + std::strerror(errno));
+  }
+}
+
+namespace {
+
+std::ofstream open_out(const std::string& tmp, const std::string& path, bool binary = false) {
+  std::ofstream out(tmp, binary ? std::ios::binary : std::ios::out);
+  if (!out) throw Error("cannot write '" + path + "': " + std::strerror(errno));
+  return out;
+}
+
+void finish(std::ofstream& out, const std::string& path) {
+  out.close();
+  if (!out) throw Error("cannot write '" + path + "' (disk full?)");
+}
+
+}  // namespace
+
+void write_stage_images(const std::string& dir, int frame, const StageImages& st) {
+  char prefix[64];
+  std::snprintf(prefix, sizeof prefix, "/frame_%06d_", frame);
+  const std::pair<const char*, const cv::Mat*> images[] = {
+      {"1_face", &st.face},     {"2_skin", &st.skin},       {"3_motion", &st.motion},
+      {"4_moving_skin", &st.moving_skin}, {"5_cleaned", &st.cleaned}, {"6_features", &st.features}};
+  for (const auto& [name, img] : images) {
+    if (img->empty()) continue;  // e.g. no face yet: no skin stage
+    const std::string path = dir + prefix + name + ".png";
+    cv::Mat out = *img;
+    if (std::strcmp(name, "6_features") == 0)  // 40x30 is too small to see: scale up, keep pixels square
+      cv::resize(*img, out, {img->cols * 8, img->rows * 8}, 0, 0, cv::INTER_NEAREST);
+    if (!cv::imwrite(path, out)) throw Error("cannot write '" + path + "'");
+  }
+}
+
+void write_predictions_csv(const std::string& path, const AnalysisResult& result) {
+  write_atomically(path, [&](const std::string& tmp) {
+    auto out = open_out(tmp, path);
+    out << "frame,face_x,face_y,face_w,face_h,moving_pixels,processed,right_cell,left_cell,right_conf,left_conf\n";
+    for (const auto& fp : result.frames) {
+      const FrameFeatures& f = fp.features;
+      out << f.frame << ',';
+      if (f.face_found) out << f.face.x << ',' << f.face.y << ',' << f.face.width << ',' << f.face.height << ',';
+      else out << ",,,,";
+      out << f.motion_pixels << ',' << (f.processed ? 1 : 0) << ',';
+      if (f.processed && fp.cells.right_cell > 0) {
+        char conf[64];
+        std::snprintf(conf, sizeof conf, "%.4f,%.4f", fp.cells.right_conf, fp.cells.left_conf);
+        out << fp.cells.right_cell << ',' << fp.cells.left_cell << ',' << conf;
+      } else {
+        out << ",,,";
+      }
+      out << '\n';
+    }
+    finish(out, path);
+  });
+}
+
+// .saslfeat, see docs/formats.md.
+void write_features_file(const std::string& path, const AnalysisResult& result, const ExtractionParams& params) {
+  write_atomically(path, [&](const std::string& tmp) {
+    auto out = open_out(tmp, path, true);
+    const auto map = to_map(params);
+    out << "SASLFEAT 1\n" << "params " << map.size() << '\n';
+    for (const auto& [k, v] : map) out << k << '=' << v << '\n';
+    out << "video " << result.size.width << ' ' << result.size.height << ' ' << result.fps << '\n';
+    out << "frames " << result.frames.size() << '\n';
+    const int n = params.feature_width * params.feature_height;
+    for (const auto& fp : result.frames) {
+      const FrameFeatures& f = fp.features;
+      const bool has = f.processed && !f.features.empty();
+      out << f.frame << ' ' << f.face_found << ' ' << f.face.x << ' ' << f.face.y << ' ' << f.face.width << ' '
+          << f.face.height << ' ' << f.face_used.x << ' ' << f.face_used.y << ' ' << f.face_used.width << ' '
+          << f.face_used.height << ' ' << f.motion_pixels << ' ' << f.processed << ' ' << f.cleaned_pixels << ' '
+          << has << '\n';
+      if (has) {
+        cv::Mat c = f.features.isContinuous() ? f.features : f.features.clone();
+        if (static_cast<int>(c.total()) != n) throw Error("internal: feature image has the wrong size");
+        out.write(reinterpret_cast<const char*>(c.data), n);
+        out << '\n';
+      }
+    }
+    finish(out, path);
+  });
+}
+
+FeatureFile read_features_file(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw Error("cannot read features '" + path + "': file not found or unreadable");
+  auto bad = [&](const std::string& why) { return Error("features '" + path + "' is corrupt: " + why); };
+  std::string magic;
+  int version = 0;
+  in >> magic >> version;
+  if (magic != "SASLFEAT") throw Error("'" + path + "' is not a sasl features file (.saslfeat)");
+  if (version != 1) throw Error("features '" + path + "' has format version " + std::to_string(version) + "; this build reads 1");
+  std::string word;
+  size_t count = 0;
+  in >> word >> count;
+  if (word != "params" || !in) throw bad("no parameter block");
+  in.ignore(1);
+  std::map<std::string, std::string> values;
+  for (size_t i = 0; i < count; ++i) {
+    std::string line;
+    if (!std::getline(in, line)) throw bad("parameter block cut short");
+    const auto eq = line.find('=');
+    if (eq == std::string::npos) throw bad("bad parameter line '" + line + "'");
+    values[line.substr(0, eq)] = line.substr(eq + 1);
+  }
+  FeatureFile ff;
+  ff.params = from_map(Preset::Default, values);
+  int w, h;
+  double fps;
+  size_t frames;
+  in >> word >> w >> h >> fps;
+  if (word != "video" || !in) throw bad("no video line");
+  in >> word >> frames;
+  if (word != "frames" || !in) throw bad("no frames line");
+  const int n = ff.params.feature_width * ff.params.feature_height;
+  for (size_t i = 0; i < frames; ++i) {
+    FrameFeatures f;
+    int found, processed, has;
+    in >> f.frame >> found >> f.face.x >> f.face.y >> f.face.width >> f.face.height >> f.face_used.x >>
+        f.face_used.y >> f.face_used.width >> f.face_used.height >> f.motion_pixels >> processed >> f.cleaned_pixels >> has;
+    if (!in) throw bad("frame record " + std::to_string(i) + " cut short");
+    in.ignore(1);
+    f.face_found = found;
+    f.processed = processed;
+    if (has) {
+      f.features.create(ff.params.feature_height, ff.params.feature_width, CV_8U);
+      if (!in.read(reinterpret_cast<char*>(f.features.data), n)) throw bad("frame " + std::to_string(i) + " features cut short");
+      in.ignore(1);
+    }
+    ff.frames.push_back(std::move(f));
+  }
+  return ff;
+}
+
+void write_libsvm_file(const std::string& path, const std::vector<FrameFeatures>& frames, const std::vector<int>& labels) {
+  write_atomically(path, [&](const std::string& tmp) {
+    auto out = open_out(tmp, path);
+    for (size_t i = 0; i < frames.size(); ++i) {
+      const FrameFeatures& f = frames[i];
+      if (!f.processed || f.features.empty()) continue;
+      out << (labels.empty() ? 0 : labels[i]);
+      const auto v = feature_vector(f.features);
+      char buf[48];
+      for (size_t k = 0; k < v.size(); ++k)
+        if (v[k] != 0) {
+          std::snprintf(buf, sizeof buf, " %zu:%.6g", k + 1, v[k]);
+          out << buf;
+        }
+      out << '\n';
+    }
+    finish(out, path);
+  });
+}
+
+namespace {
+
+std::vector<std::string> split_csv(const std::string& line) {
+  std::vector<std::string> out;
+  std::string cell;
+  std::istringstream s(line);
+  while (std::getline(s, cell, ',')) {
+    while (!cell.empty() && (cell.back() == '\r' || cell.back() == ' ')) cell.pop_back();
+    while (!cell.empty() && cell.front() == ' ') cell.erase(cell.begin());
+    out.push_back(cell);
+  }
+  if (!line.empty() && line.back() == ',') out.emplace_back();
+  return out;
+}
+
+}  // namespace
+
+std::vector<FrameLabel> read_labels_csv(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) throw Error("cannot read labels '" + path + "': file not found or unreadable");
+  std::string line;
+  if (!std::getline(in, line)) throw Error("labels '" + path + "' is empty");
+  const auto header = split_csv(line);
+  std::map<std::string, size_t> col;
+  for (size_t i = 0; i < header.size(); ++i) col[header[i]] = i;
+  const bool pixels = col.count("right_x") && col.count("right_y") && col.count("left_x") && col.count("left_y");
+  const bool cells = col.count("right_cell") && col.count("left_cell");
+  if (!col.count("frame") || (!pixels && !cells))
+    throw Error("labels '" + path + "' line 1: need columns frame,right_x,right_y,left_x,left_y or frame,right_cell,left_cell");
+  std::vector<FrameLabel> labels;
+  for (int line_no = 2; std::getline(in, line); ++line_no) {
+    if (line.empty() || line == "\r") continue;
+    const auto cellsv = split_csv(line);
+    auto where = [&](const std::string& why) {
+      return Error("labels '" + path + "' line " + std::to_string(line_no) + ": " + why);
+    };
+    auto field = [&](const char* name) -> const std::string& {
+      const size_t i = col.at(name);
+      if (i >= cellsv.size()) throw where(std::string("missing column ") + name);
+      return cellsv[i];
+    };
+    auto number = [&](const char* name) {
+      const std::string& t = field(name);
+      char* end = nullptr;
+      const double v = std::strtod(t.c_str(), &end);
+      if (t.empty() || *end) throw where(std::string(name) + " '" + t + "' is not a number");
+      return v;
+    };
+    FrameLabel l;
+    const double frame = number("frame");
+    if (frame < 0 || frame != static_cast<int>(frame)) throw where("frame must be a whole number >= 0");
+    l.frame = static_cast<int>(frame);
+    if (pixels && !field("right_x").empty()) {
+      l.has_pixels = true;
+      l.right_x = number("right_x");
+      l.right_y = number("right_y");
+      l.left_x = number("left_x");
+      l.left_y = number("left_y");
+    } else if (cells && !field("right_cell").empty()) {
+      l.right_cell = static_cast<int>(number("right_cell"));
+      l.left_cell = static_cast<int>(number("left_cell"));
+      if (l.right_cell < 1 || l.left_cell < 1) throw where("cells must be 1 or more");
+    } else {
+      continue;  // frame without a label
+    }
+    labels.push_back(l);
+  }
+  if (labels.empty()) throw Error("labels '" + path + "' has no labelled frames");
+  return labels;
+}
+
+std::vector<TrainingSample> make_samples(const FeatureFile& features, const std::vector<FrameLabel>& labels,
+                                         const GridParams& grid) {
+  std::map<int, const FrameLabel*> by_frame;
+  for (const auto& l : labels) by_frame[l.frame] = &l;
+  std::vector<TrainingSample> samples;
+  for (const auto& f : features.frames) {
+    if (!f.processed || f.features.empty()) continue;
+    auto it = by_frame.find(f.frame);
+    if (it == by_frame.end()) continue;
+    const FrameLabel& l = *it->second;
+    TrainingSample s;
+    s.features = feature_vector(f.features);
+    if (l.has_pixels) {
+      const cv::Rect2d face(f.face_used);
+      s.right_cell = pixel_to_cell(grid, face, {l.right_x, l.right_y});
+      s.left_cell = pixel_to_cell(grid, face, {l.left_x, l.left_y});
+    } else {
+      if (l.right_cell > grid.cell_count() || l.left_cell > grid.cell_count())
+        throw Error("label cell outside 1.." + std::to_string(grid.cell_count()) + " at frame " + std::to_string(l.frame));
+      s.right_cell = l.right_cell;
+      s.left_cell = l.left_cell;
+    }
+    samples.push_back(std::move(s));
+  }
+  return samples;
+}
+
+}  // namespace sasl

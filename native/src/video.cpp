@@ -1,0 +1,231 @@
+#include "sasl/video.hpp"
+
+#include <sys/stat.h>
+
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <sstream>
+#include <vector>
+
+#include <opencv2/imgproc.hpp>
+#include <opencv2/videoio.hpp>
+
+#include "sasl/error.hpp"
+
+namespace sasl {
+
+namespace {
+
+bool ends_with(const std::string& s, const std::string& suffix) {
+  return s.size() >= suffix.size() && s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
+}
+
+class CaptureSource final : public FrameSource {
+ public:
+  explicit CaptureSource(const std::string& path) : path_(path) {
+    cap_.open(path, cv::CAP_FFMPEG);
+    if (!cap_.isOpened()) cap_.open(path, cv::CAP_ANY);
+    if (!cap_.isOpened()) throw Error("cannot read video '" + path + "': not a video file OpenCV can open");
+    if (!cap_.read(first_) || first_.empty())
+      throw Error("cannot read video '" + path + "': no frames could be decoded");
+    fps_ = cap_.get(cv::CAP_PROP_FPS);
+    if (!(fps_ > 0 && fps_ < 1000)) fps_ = 25;
+    count_ = static_cast<int>(cap_.get(cv::CAP_PROP_FRAME_COUNT));
+    if (count_ <= 0) count_ = -1;
+  }
+  bool next(cv::Mat& bgr) override {
+    if (!first_.empty()) {
+      bgr = first_;
+      first_ = cv::Mat();
+      return true;
+    }
+    return cap_.read(bgr) && !bgr.empty();
+  }
+  double fps() const override { return fps_; }
+  int frame_count() const override { return count_; }
+  cv::Size size() const override {
+    return {static_cast<int>(cap_.get(cv::CAP_PROP_FRAME_WIDTH)), static_cast<int>(cap_.get(cv::CAP_PROP_FRAME_HEIGHT))};
+  }
+
+ private:
+  std::string path_;
+  cv::VideoCapture cap_;
+  cv::Mat first_;
+  double fps_ = 25;
+  int count_ = -1;
+};
+
+// YUV4MPEG2: a text header, then "FRAME" + planar 8-bit Y, U, V. Read without videoio so that
+// machines without OpenCV's video stack (the GPU machine) can still be fed real frames.
+class Y4mSource final : public FrameSource {
+ public:
+  explicit Y4mSource(const std::string& path) : path_(path), in_(path, std::ios::binary) {
+    if (!in_) throw Error("cannot read video '" + path + "': cannot open the file");
+    std::string header;
+    std::getline(in_, header);
+    std::istringstream tokens(header);
+    std::string tok;
+    tokens >> tok;
+    if (tok != "YUV4MPEG2") throw Error("cannot read video '" + path + "': not a YUV4MPEG2 file");
+    while (tokens >> tok) {
+      if (tok[0] == 'W') size_.width = std::atoi(tok.c_str() + 1);
+      else if (tok[0] == 'H') size_.height = std::atoi(tok.c_str() + 1);
+      else if (tok[0] == 'F') {
+        int num = 0, den = 1;
+        if (std::sscanf(tok.c_str() + 1, "%d:%d", &num, &den) == 2 && den > 0) fps_ = double(num) / den;
+      } else if (tok[0] == 'C') chroma_ = tok.substr(1);
+    }
+    if (size_.width <= 0 || size_.height <= 0) throw Error("cannot read video '" + path + "': bad YUV4MPEG2 size");
+    if (chroma_.rfind("420", 0) == 0) chroma_ = "420";
+    else if (chroma_.rfind("444", 0) == 0) chroma_ = "444";
+    else if (chroma_.rfind("mono", 0) == 0) chroma_ = "mono";
+    else throw Error("cannot read video '" + path + "': YUV4MPEG2 colour space C" + chroma_ + " is not supported (420, 444, mono)");
+    if (chroma_ == "420" && (size_.width % 2 || size_.height % 2))
+      throw Error("cannot read video '" + path + "': 4:2:0 needs an even width and height");
+    const size_t y = size_t(size_.area());
+    frame_bytes_ = chroma_ == "444" ? 3 * y : chroma_ == "420" ? y + y / 2 : y;
+    data_start_ = in_.tellg();
+    in_.seekg(0, std::ios::end);
+    const auto end = static_cast<long long>(in_.tellg());
+    in_.seekg(data_start_);
+    count_ = static_cast<int>((end - data_start_) / static_cast<long long>(frame_bytes_ + 6));
+    cv::Mat probe;
+    if (!next(probe)) throw Error("cannot read video '" + path + "': no frames");
+    in_.clear();
+    in_.seekg(data_start_);
+  }
+  bool next(cv::Mat& bgr) override {
+    std::string line;
+    if (!std::getline(in_, line)) return false;
+    if (line.rfind("FRAME", 0) != 0) throw Error("video '" + path_ + "': corrupt YUV4MPEG2 frame header");
+    buffer_.resize(frame_bytes_);
+    if (!in_.read(reinterpret_cast<char*>(buffer_.data()), static_cast<std::streamsize>(frame_bytes_)))
+      throw Error("video '" + path_ + "': truncated YUV4MPEG2 frame");
+    const int w = size_.width, h = size_.height;
+    if (chroma_ == "420") {
+      cv::Mat i420(h + h / 2, w, CV_8U, buffer_.data());
+      cv::cvtColor(i420, bgr, cv::COLOR_YUV2BGR_I420);
+    } else if (chroma_ == "444") {
+      cv::Mat planes[3] = {cv::Mat(h, w, CV_8U, buffer_.data()), cv::Mat(h, w, CV_8U, buffer_.data() + w * h),
+                           cv::Mat(h, w, CV_8U, buffer_.data() + 2 * w * h)};
+      cv::Mat ycrcb, yuv;
+      std::vector<cv::Mat> ycrcb_planes = {planes[0], planes[2], planes[1]};  // Y, V(Cr), U(Cb)
+      cv::merge(ycrcb_planes, ycrcb);
+      cv::cvtColor(ycrcb, bgr, cv::COLOR_YCrCb2BGR);
+    } else {
+      cv::Mat y(h, w, CV_8U, buffer_.data());
+      cv::cvtColor(y, bgr, cv::COLOR_GRAY2BGR);
+    }
+    return true;
+  }
+  double fps() const override { return fps_; }
+  int frame_count() const override { return count_; }
+  cv::Size size() const override { return size_; }
+
+ private:
+  std::string path_;
+  std::ifstream in_;
+  cv::Size size_;
+  double fps_ = 25;
+  std::string chroma_ = "420";
+  size_t frame_bytes_ = 0;
+  std::streampos data_start_;
+  int count_ = -1;
+  std::vector<unsigned char> buffer_;
+};
+
+class PreloadedSource final : public FrameSource {
+ public:
+  explicit PreloadedSource(std::unique_ptr<FrameSource> src) : fps_(src->fps()), size_(src->size()) {
+    cv::Mat f;
+    while (src->next(f)) frames_.push_back(f.clone());
+  }
+  bool next(cv::Mat& bgr) override {
+    if (pos_ >= frames_.size()) return false;
+    bgr = frames_[pos_++];
+    return true;
+  }
+  double fps() const override { return fps_; }
+  int frame_count() const override { return static_cast<int>(frames_.size()); }
+  cv::Size size() const override { return size_; }
+
+ private:
+  std::vector<cv::Mat> frames_;
+  size_t pos_ = 0;
+  double fps_;
+  cv::Size size_;
+};
+
+bool looks_like_y4m(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  char magic[9] = {};
+  in.read(magic, 9);
+  return in.gcount() == 9 && std::string(magic, 9) == "YUV4MPEG2";
+}
+
+}  // namespace
+
+std::unique_ptr<FrameSource> open_video(const std::string& path, bool preload) {
+  struct stat st {};
+  if (path.empty()) throw Error("no video given");
+  if (stat(path.c_str(), &st) != 0) throw Error("cannot read video '" + path + "': file not found");
+  if (S_ISDIR(st.st_mode)) throw Error("cannot read video '" + path + "': is a folder, not a video file");
+  if (st.st_size == 0) throw Error("cannot read video '" + path + "': the file is empty (0 bytes)");
+  if (FILE* f = std::fopen(path.c_str(), "rb")) std::fclose(f);
+  else throw Error("cannot read video '" + path + "': permission denied");
+
+  std::unique_ptr<FrameSource> src;
+  if (ends_with(path, ".y4m") || looks_like_y4m(path)) src = std::make_unique<Y4mSource>(path);
+  else src = std::make_unique<CaptureSource>(path);
+  if (preload) src = std::make_unique<PreloadedSource>(std::move(src));
+  return src;
+}
+
+struct Y4mWriter::Impl {
+  std::string path, tmp;
+  FILE* file = nullptr;
+  cv::Size size;
+};
+
+Y4mWriter::Y4mWriter(const std::string& path, cv::Size size, double fps) : impl_(new Impl) {
+  impl_->path = path;
+  impl_->tmp = path + ".tmp";
+  impl_->size = size;
+  impl_->file = std::fopen(impl_->tmp.c_str(), "wb");
+  if (!impl_->file) throw Error("cannot write '" + path + "'");
+  const int num = static_cast<int>(std::lround(fps * 1000)), den = 1000;
+  std::fprintf(impl_->file, "YUV4MPEG2 W%d H%d F%d:%d Ip A1:1 C444\n", size.width, size.height, num, den);
+}
+
+Y4mWriter::~Y4mWriter() {
+  if (impl_->file) {
+    std::fclose(impl_->file);
+    std::remove(impl_->tmp.c_str());
+  }
+}
+
+void Y4mWriter::write(const cv::Mat& bgr) {
+  if (bgr.size() != impl_->size || bgr.type() != CV_8UC3) throw Error("Y4mWriter: frame size or type mismatch");
+  cv::Mat ycrcb;
+  cv::cvtColor(bgr, ycrcb, cv::COLOR_BGR2YCrCb);
+  std::vector<cv::Mat> p;
+  cv::split(ycrcb, p);
+  std::fputs("FRAME\n", impl_->file);
+  for (const cv::Mat& plane : {p[0], p[2], p[1]}) {  // Y, U(Cb), V(Cr)
+    cv::Mat c = plane.isContinuous() ? plane : plane.clone();
+    std::fwrite(c.data, 1, c.total(), impl_->file);
+  }
+}
+
+void Y4mWriter::close() {
+  if (!impl_->file) return;
+  const bool ok = std::fclose(impl_->file) == 0;
+  impl_->file = nullptr;
+  if (!ok || std::rename(impl_->tmp.c_str(), impl_->path.c_str()) != 0) {
+    std::remove(impl_->tmp.c_str());
+    throw Error("cannot write '" + impl_->path + "'");
+  }
+}
+
+}  // namespace sasl
