@@ -10,6 +10,7 @@
 #include <opencv2/video/background_segm.hpp>
 
 #include "sasl/error.hpp"
+#include "sasl/stages.hpp"
 
 #ifndef SASL_DEFAULT_CASCADE
 #define SASL_DEFAULT_CASCADE "/usr/share/opencv4/haarcascades/haarcascade_frontalface_alt2.xml"
@@ -17,18 +18,18 @@
 
 namespace sasl {
 
-namespace {
+namespace stages {
 
-constexpr double kThesisArea = 640.0 * 480.0;
-
-// Structuring-element side from a length in 640x480 pixels: scaled, rounded to an odd number so
-// the element is centred; 0 means "skip this operation".
 int odd_side(double length_at_reference, double scale) {
   if (length_at_reference <= 0) return 0;
   int side = static_cast<int>(std::lround(length_at_reference * scale));
   if (side < 1) side = 1;
   return side | 1;
 }
+
+namespace {
+
+cv::Mat rect_kernel(int side) { return cv::getStructuringElement(cv::MORPH_RECT, {side, side}); }
 
 // Hue is an angle: red sits at both ends of OpenCV's 0..179, so a skin tone near red splits
 // across the first and last bins. Taking the maximum over neighbouring bins, wrapping around,
@@ -44,7 +45,72 @@ cv::Mat spread_circularly(const cv::Mat& hist, int spread) {
   return out;
 }
 
-cv::Mat rect_kernel(int side) { return cv::getStructuringElement(cv::MORPH_RECT, {side, side}); }
+}  // namespace
+
+cv::Mat skin_mask(const cv::Mat& hsv, const cv::Rect& nose, const ExtractionParams& p) {
+  cv::Mat gate;
+  if (p.skin_sv_gate)
+    cv::inRange(hsv, cv::Scalar(0, p.skin_s_min, p.skin_v_min), cv::Scalar(180, 255, p.skin_v_max), gate);
+
+  const int bins = (180 + p.hue_bin_width - 1) / p.hue_bin_width;
+  const int channels[] = {0};
+  const int hist_size[] = {bins};
+  const float hue_range[] = {0.f, static_cast<float>(bins * p.hue_bin_width)};
+  const float* ranges[] = {hue_range};
+  cv::Mat patch = hsv(nose), patch_gate = gate.empty() ? cv::Mat() : gate(nose);
+  cv::Mat hist;
+  cv::calcHist(&patch, 1, channels, patch_gate, hist, 1, hist_size, ranges);
+  cv::normalize(hist, hist, 0, 255, cv::NORM_MINMAX);
+  if (p.hue_spread > 0) hist = spread_circularly(hist, p.hue_spread);
+
+  cv::Mat back, skin;
+  cv::calcBackProject(&hsv, 1, channels, hist, back, ranges);
+  cv::threshold(back, skin, p.skin_threshold, 255, cv::THRESH_BINARY);
+  if (!gate.empty()) cv::bitwise_and(skin, gate, skin);
+  return skin;
+}
+
+cv::Mat frame_difference(const cv::Mat& grey, const cv::Mat& reference, int threshold) {
+  cv::Mat diff;
+  cv::absdiff(grey, reference, diff);
+  cv::threshold(diff, diff, threshold, 255, cv::THRESH_BINARY);
+  return diff;
+}
+
+cv::Mat clean_mask(const cv::Mat& mask, int erode_side, int open_side, int dilate_side) {
+  cv::Mat out = mask.clone();
+  if (erode_side) cv::erode(out, out, rect_kernel(erode_side));
+  if (open_side) cv::morphologyEx(out, out, cv::MORPH_OPEN, rect_kernel(open_side));
+  if (dilate_side) cv::dilate(out, out, rect_kernel(dilate_side));
+  return out;
+}
+
+cv::Mat dilate_mask(const cv::Mat& mask, int side) {
+  cv::Mat out;
+  cv::dilate(mask, out, rect_kernel(side));
+  return out;
+}
+
+cv::Mat shift_image(const cv::Mat& img, int dx, int dy) {
+  if (dx == 0 && dy == 0) return img;
+  cv::Mat shifted = cv::Mat::zeros(img.size(), img.type());
+  const cv::Rect src = cv::Rect(-dx, -dy, img.cols, img.rows) & cv::Rect({0, 0}, img.size());
+  if (src.area() > 0) img(src).copyTo(shifted(src + cv::Point(dx, dy)));
+  return shifted;
+}
+
+cv::Mat area_resize(const cv::Mat& img, int width, int height) {
+  cv::Mat out;
+  cv::resize(img, out, {width, height}, 0, 0, cv::INTER_AREA);
+  return out;
+}
+
+}  // namespace stages
+
+namespace {
+
+using namespace stages;
+constexpr double kThesisArea = 640.0 * 480.0;
 
 class CpuExtractor final : public Extractor {
  public:
@@ -91,26 +157,21 @@ class CpuExtractor final : public Extractor {
     if (!have_face || (!out.processed && !stages)) return out;
 
     cv::Rect nose = nose_patch(out.face_used);
-    cv::Mat skin = skin_mask(bgr, nose);
+    cv::cvtColor(bgr, hsv_, cv::COLOR_BGR2HSV);
+    const cv::Mat skin = skin_mask(hsv_, nose, p_);
     cv::Mat moving_skin;
     if (motion.empty()) {
       moving_skin = cv::Mat::zeros(bgr.size(), CV_8U);
     } else if (p_.motion_fill > 0) {
-      cv::Mat filled;
-      cv::dilate(motion, filled, rect_kernel(odd_side(p_.motion_fill, length_scale)));
-      cv::bitwise_and(skin, filled, moving_skin);
+      cv::bitwise_and(skin, dilate_mask(motion, odd_side(p_.motion_fill, length_scale)), moving_skin);
     } else {
       cv::bitwise_and(skin, motion, moving_skin);
     }
 
-    cv::Mat cleaned = moving_skin.clone();
-    if (int k = odd_side(p_.erode_size, length_scale)) cv::erode(cleaned, cleaned, rect_kernel(k));
-    if (int k = odd_side(p_.open_size, length_scale)) cv::morphologyEx(cleaned, cleaned, cv::MORPH_OPEN, rect_kernel(k));
-    if (int k = odd_side(p_.dilate_size, length_scale)) cv::dilate(cleaned, cleaned, rect_kernel(k));
+    cv::Mat cleaned = clean_mask(moving_skin, odd_side(p_.erode_size, length_scale), odd_side(p_.open_size, length_scale),
+                                 odd_side(p_.dilate_size, length_scale));
     if (p_.align_faces) cleaned = align_to_reference(cleaned, out.face_used);
-
-    cv::Mat features;
-    cv::resize(cleaned, features, {p_.feature_width, p_.feature_height}, 0, 0, cv::INTER_AREA);
+    const cv::Mat features = area_resize(cleaned, p_.feature_width, p_.feature_height);
     out.cleaned_pixels = cv::countNonZero(cleaned);
     if (out.processed) out.features = features;
 
@@ -168,30 +229,6 @@ class CpuExtractor final : public Extractor {
     return r & cv::Rect({0, 0}, frame_size_);
   }
 
-  cv::Mat skin_mask(const cv::Mat& bgr, const cv::Rect& nose) {
-    cv::cvtColor(bgr, hsv_, cv::COLOR_BGR2HSV);
-    cv::Mat gate;
-    if (p_.skin_sv_gate)
-      cv::inRange(hsv_, cv::Scalar(0, p_.skin_s_min, p_.skin_v_min), cv::Scalar(180, 255, p_.skin_v_max), gate);
-
-    const int bins = (180 + p_.hue_bin_width - 1) / p_.hue_bin_width;
-    const int channels[] = {0};
-    const int hist_size[] = {bins};
-    const float hue_range[] = {0.f, static_cast<float>(bins * p_.hue_bin_width)};
-    const float* ranges[] = {hue_range};
-    cv::Mat patch = hsv_(nose), patch_gate = gate.empty() ? cv::Mat() : gate(nose);
-    cv::Mat hist;
-    cv::calcHist(&patch, 1, channels, patch_gate, hist, 1, hist_size, ranges);
-    cv::normalize(hist, hist, 0, 255, cv::NORM_MINMAX);
-    if (p_.hue_spread > 0) hist = spread_circularly(hist, p_.hue_spread);
-
-    cv::Mat back, skin;
-    cv::calcBackProject(&hsv_, 1, channels, hist, back, ranges);
-    cv::threshold(back, skin, p_.skin_threshold, 255, cv::THRESH_BINARY);
-    if (!gate.empty()) cv::bitwise_and(skin, gate, skin);
-    return skin;
-  }
-
   cv::Mat motion_mask(const cv::Mat& bgr) {
     cv::Mat motion;
     if (p_.motion == MotionMethod::Mog2) {
@@ -201,8 +238,7 @@ class CpuExtractor final : public Extractor {
       return motion;
     }
     if (static_cast<int>(previous_.size()) == p_.diff_span) {
-      cv::absdiff(grey_, previous_.front(), motion);
-      cv::threshold(motion, motion, p_.diff_threshold, 255, cv::THRESH_BINARY);
+      motion = frame_difference(grey_, previous_.front(), p_.diff_threshold);
       previous_.pop_front();
     }
     previous_.push_back(grey_.clone());
@@ -210,13 +246,8 @@ class CpuExtractor final : public Extractor {
   }
 
   cv::Mat align_to_reference(const cv::Mat& img, const cv::Rect& face) const {
-    const int dx = (reference_face_.x + reference_face_.width / 2) - (face.x + face.width / 2);
-    const int dy = (reference_face_.y + reference_face_.height / 2) - (face.y + face.height / 2);
-    if (dx == 0 && dy == 0) return img;
-    cv::Mat shifted = cv::Mat::zeros(img.size(), img.type());
-    const cv::Rect src = cv::Rect(-dx, -dy, img.cols, img.rows) & cv::Rect({0, 0}, img.size());
-    if (src.area() > 0) img(src).copyTo(shifted(src + cv::Point(dx, dy)));
-    return shifted;
+    return shift_image(img, (reference_face_.x + reference_face_.width / 2) - (face.x + face.width / 2),
+                       (reference_face_.y + reference_face_.height / 2) - (face.y + face.height / 2));
   }
 
   ExtractionParams p_;

@@ -1,0 +1,34 @@
+// The per-frame image operations of the CPU backend as free functions, so that tests can check
+// each one against an independent expectation and the CUDA backend can use them as its reference.
+#pragma once
+#include <opencv2/core.hpp>
+
+#include "sasl/params.hpp"
+
+namespace sasl::stages {
+
+// Structuring-element side for a length given at the 640x480 reference, scaled, rounded to an
+// odd number so the element is centred; 0 means "skip this operation".
+int odd_side(double length_at_reference, double scale);
+
+// Binary skin mask: hue histogram of the nose patch back-projected over the frame (hsv: 8-bit
+// OpenCV HSV), thresholded, optionally gated by saturation and value.
+cv::Mat skin_mask(const cv::Mat& hsv, const cv::Rect& nose, const ExtractionParams& p);
+
+// |grey - reference| > threshold, as 0/255.
+cv::Mat frame_difference(const cv::Mat& grey, const cv::Mat& reference, int threshold);
+
+// Erode, open, dilate with rectangular elements of the given sides (0 skips a step). Outside the
+// image counts as neither foreground nor background (OpenCV's default border for morphology).
+cv::Mat clean_mask(const cv::Mat& mask, int erode_side, int open_side, int dilate_side);
+
+// Dilate with a side x side rectangle.
+cv::Mat dilate_mask(const cv::Mat& mask, int side);
+
+// Translate by (dx, dy) pixels, filling with 0.
+cv::Mat shift_image(const cv::Mat& img, int dx, int dy);
+
+// Pixel-area resize (cv::INTER_AREA), the thesis's `convert` equivalent.
+cv::Mat area_resize(const cv::Mat& img, int width, int height);
+
+}  // namespace sasl::stages
