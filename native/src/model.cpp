@@ -360,7 +360,7 @@ class HeaderValues {
 
   std::string take(const std::string& key) {
     const auto it = values_.find(key);
-    if (it == values_.end()) throw Error("no " + key + "= line (truncated?)");
+    if (it == values_.end()) throw Error("no " + key + "= line");
     std::string v = it->second;
     values_.erase(it);
     return v;
@@ -444,7 +444,7 @@ ModelFileParts split_model_file(std::string_view data) {
   int version;
   if (!parse_integer(line.substr(magic.size()), version)) throw Error("bad first line " + snippet(line));
   if (version != kModelFormatVersion)
-    throw Error("model format version " + std::to_string(version) + ", but this build reads version " +
+    throw Error("format version " + std::to_string(version) + ", but this build reads version " +
                 std::to_string(kModelFormatVersion) +
                 (version > kModelFormatVersion ? " (the model is from a newer sasl)" : " (retrain the model)"));
 

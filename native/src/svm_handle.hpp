@@ -31,10 +31,12 @@ class SvmHandle {
 
 // libsvm prints through one process-wide function pointer. While an instance lives, whatever
 // libsvm prints on *this thread* goes to `log` as whole lines (each ending in '\n'); with an empty
-// `log` it is dropped. Threads without a scope print nothing (never to stdout, which the CLI may be
-// using for output). Per thread, so that parallel training jobs do not interleave or clobber.
+// `log` it is dropped. Once install() has run, threads without a scope print nothing (libsvm's
+// default is stdout, which the CLI may be writing results to). Per thread, so that parallel
+// training jobs neither interleave nor clobber each other's destination.
 class LibsvmOutputScope {
  public:
+  static void install();  // idempotent; call before the first libsvm call that may print
   explicit LibsvmOutputScope(LogFn log);
   ~LibsvmOutputScope();  // flushes a last unterminated line
   LibsvmOutputScope(const LibsvmOutputScope&) = delete;

@@ -33,9 +33,13 @@ void forward_libsvm_output(const char* text) {
 }
 }  // namespace
 
-LibsvmOutputScope::LibsvmOutputScope(LogFn log) : log_(std::move(log)), outer_(current_scope) {
+void LibsvmOutputScope::install() {
   static std::once_flag installed;
   std::call_once(installed, [] { svm_set_print_string_function(&forward_libsvm_output); });
+}
+
+LibsvmOutputScope::LibsvmOutputScope(LogFn log) : log_(std::move(log)), outer_(current_scope) {
+  install();
   current_scope = this;
 }
 
@@ -349,6 +353,7 @@ WristModel train_model(const std::vector<TrainingSample>& samples, const Extract
                        const GridParams& grid, const SvmParams& svm, const GridSearch& search, const LogFn& log,
                        TrainReport* report) {
   const auto started = std::chrono::steady_clock::now();
+  LibsvmOutputScope::install();  // before the grid search's threads start printing
   if (samples.size() < 2)
     throw Error("training needs at least 2 labelled frames, got " + std::to_string(samples.size()));
   if (grid.cols < 1 || grid.rows < 1) throw Error("training: invalid grid");

@@ -1,0 +1,35 @@
+# C++ unit tests (GoogleTest): every tests/cpp/*.cpp goes into one executable, and CTest lists each
+# test case separately.
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+file(GLOB SASL_UNIT_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cpp/*.cpp)
+add_executable(sasl_unit_tests ${SASL_UNIT_TEST_SOURCES})
+target_link_libraries(sasl_unit_tests PRIVATE sasl_core GTest::gtest_main)
+
+# scikit-image's astronaut photograph (Debian python3-skimage) gives the face-detection tests a real
+# face; they skip when it is missing (then the path is empty).
+find_file(SASL_ASTRONAUT_PNG_FILE astronaut.png
+  PATHS /usr/lib/python3/dist-packages/skimage/data /usr/share/skimage/data NO_DEFAULT_PATH)
+set(SASL_ASTRONAUT_PNG "")
+if(SASL_ASTRONAUT_PNG_FILE)
+  set(SASL_ASTRONAUT_PNG "${SASL_ASTRONAUT_PNG_FILE}")
+endif()
+
+# The project's shared folder (design notes, the real clips in real/): beside the checkout or inside
+# it. Tests that need its files skip when they are missing.
+set(SASL_SHARED_DIR "" CACHE PATH "Folder holding real/ (the sample clips); empty = look beside the source")
+set(SASL_SHARED "${SASL_SHARED_DIR}")
+if(NOT SASL_SHARED)
+  foreach(candidate "${PROJECT_SOURCE_DIR}/shared" "${PROJECT_SOURCE_DIR}/../shared")
+    if(NOT SASL_SHARED AND EXISTS "${candidate}/real")
+      get_filename_component(SASL_SHARED "${candidate}" ABSOLUTE)
+    endif()
+  endforeach()
+endif()
+
+target_compile_definitions(sasl_unit_tests PRIVATE
+  SASL_SOURCE_DIR="${PROJECT_SOURCE_DIR}"  # for tests that read files of the source tree
+  SASL_SHARED_DIR="${SASL_SHARED}"
+  SASL_ASTRONAUT_PNG="${SASL_ASTRONAUT_PNG}")
+gtest_discover_tests(sasl_unit_tests)

@@ -1,0 +1,60 @@
+"""Shared fixtures: where the build, the CLI, the module, the real clips and generated clips are."""
+import os
+import pathlib
+import subprocess
+import sys
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+BUILD = pathlib.Path(os.environ.get("SASL_BUILD_DIR", ROOT / "build"))
+SHARED = pathlib.Path(os.environ.get("SASL_SHARED_DIR", ROOT.parent / "shared"))
+SASL = BUILD / "bin" / "sasl"
+PYTHON_DIR = BUILD / "python"
+GENERATOR = ROOT / "tools" / "make_procedural_clip.py"
+
+sys.path.insert(0, str(PYTHON_DIR))
+
+
+def real_clip(name):
+    path = SHARED / "real" / name
+    if not path.exists():
+        pytest.skip(f"{path} not found")
+    return path
+
+
+@pytest.fixture(scope="session")
+def sasl_bin():
+    if not SASL.exists():
+        pytest.fail(f"{SASL} not built")
+    return SASL
+
+
+@pytest.fixture(scope="session")
+def core():
+    import sasl  # noqa: the module built into build/python
+    return sasl
+
+
+def run_sasl(*args, check=True):
+    r = subprocess.run([str(SASL), *map(str, args)], capture_output=True, text=True, timeout=600)
+    if check and r.returncode != 0:
+        raise AssertionError(f"sasl {' '.join(map(str, args))} failed ({r.returncode}): {r.stderr}")
+    return r
+
+
+def make_clip(directory, name, seed, frames=90, width=640, height=480, fps=15, extra=()):
+    video = directory / f"{name}.mp4"
+    labels = directory / f"{name}.csv"
+    if not video.exists():
+        subprocess.run([sys.executable, str(GENERATOR), "--out", str(video), "--labels", str(labels), "--seed", str(seed),
+                        "--frames", str(frames), "--width", str(width), "--height", str(height), "--fps", str(fps), *extra],
+                       check=True, capture_output=True, timeout=600)
+    return video, labels
+
+
+@pytest.fixture(scope="session")
+def clips(tmp_path_factory):
+    """Two procedural clips with different motion: one to train on, one to test on."""
+    d = tmp_path_factory.mktemp("clips")
+    return {"train": make_clip(d, "train", seed=11, frames=240), "test": make_clip(d, "test", seed=23, frames=120)}

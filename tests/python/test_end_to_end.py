@@ -1,0 +1,46 @@
+"""Train on one procedural clip, predict on another with different motion: within one cell on at
+least 90% of the processed frames. Labels are exact because the clips are drawn with known wrists."""
+import csv
+import math
+
+from conftest import run_sasl
+
+
+def cell_of(x, y, face):
+    fx, fy, fw, fh = face
+    s = fw / 2
+    x0, y0 = fx + fw / 2 - 7 * s, fy + fh / 2 - 3 * s
+    col = min(max(math.floor((x - x0) / s), 0), 13)
+    row = min(max(math.floor((y - y0) / s), 0), 11)
+    return row, col
+
+
+def test_train_then_predict_on_other_motion(sasl_bin, clips, tmp_path):
+    train_video, train_labels = clips["train"]
+    test_video, test_labels = clips["test"]
+    model = tmp_path / "m.saslmodel"
+    feats = tmp_path / "train.saslfeat"
+    run_sasl("extract", train_video, "--out", feats)
+    run_sasl("train", "--data", feats, train_labels, "--out", model, "--C", "8", "--gamma", "0.03")
+    pred = tmp_path / "p.csv"
+    run_sasl("predict", test_video, "--model", model, "--out", pred)
+
+    truth = {int(r["frame"]): r for r in csv.DictReader(test_labels.open())}
+    exact = near = total = 0
+    for r in csv.DictReader(pred.open()):
+        if r["processed"] != "1":
+            continue
+        t = truth[int(r["frame"])]
+        face = tuple(float(r[k]) for k in ("face_x", "face_y", "face_w", "face_h")) if r["face_w"] else None
+        if face is None:
+            continue
+        for side in ("right", "left"):
+            want = cell_of(float(t[f"{side}_x"]), float(t[f"{side}_y"]), face)
+            c = int(r[f"{side}_cell"]) - 1
+            got = (c // 14, c % 14)
+            total += 1
+            exact += got == want
+            near += abs(got[0] - want[0]) <= 1 and abs(got[1] - want[1]) <= 1
+    assert total >= 100, f"only {total} wrist predictions on processed frames"
+    print(f"exact {100 * exact / total:.1f}%, within one cell {100 * near / total:.1f}% of {total}")
+    assert near / total >= 0.90

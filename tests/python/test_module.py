@@ -1,0 +1,73 @@
+"""The Python module (what Blender's Python uses): NumPy results, progress, cancellation, errors."""
+import numpy as np
+import pytest
+
+from conftest import ROOT, real_clip
+
+MODEL = ROOT / "models" / "default.saslmodel"
+
+
+def test_capabilities(core):
+    assert "cpu" in core.available_backends()
+    assert isinstance(core.has_cuda(), bool)
+    assert isinstance(core.cuda_devices(), list)
+    assert set(core.presets()) == {"default", "mod", "orig"}
+    names = {p["name"] for p in core.param_table()}
+    assert {"hue_bin_width", "erode_size", "min_motion_pixels", "motion"} <= names
+    assert core.preset_params("mod")["hue_bin_width"] == "8"
+    assert core.preset_params("orig")["motion"] == "mog2"
+
+
+def test_analyse_returns_numpy_arrays_with_progress(core):
+    model = core.Model.load(str(MODEL))
+    calls = []
+    r = core.analyse(str(real_clip("asl_soup_320x240.mp4")), model, progress=lambda d, t: calls.append((d, t)))
+    n = r["frame_count"]
+    assert n == 41 and r["width"] == 320 and r["height"] == 240
+    assert r["faces"].shape == (n, 4) and r["processed"].dtype == np.bool_
+    assert r["right_prob"].shape == (n, model.cell_count)
+    processed = r["processed"]
+    assert processed.sum() > 0
+    assert np.all((r["right_cell"][processed] >= 1) & (r["right_cell"][processed] <= 168))
+    assert np.all(r["right_cell"][~processed] == 0)
+    assert np.allclose(r["right_prob"][processed].sum(axis=1), 1, atol=1e-3)
+    assert calls[-1][0] == n and len(calls) == n
+
+
+def test_cancel_from_progress_callback(core):
+    seen = []
+
+    def progress(done, total):
+        seen.append(done)
+        return done < 5
+
+    with pytest.raises(core.Cancelled):
+        core.analyse(str(real_clip("asl_soup_320x240.mp4")), progress=progress)
+    assert seen[-1] == 5
+
+
+def test_errors_are_sasl_errors(core):
+    with pytest.raises(core.Error, match="file not found"):
+        core.analyse("/nonexistent.mp4")
+    with pytest.raises(core.Error, match="unknown parameter"):
+        core.analyse(str(real_clip("asl_soup_320x240.mp4")), params={"no_such": "1"})
+    with pytest.raises(core.Error):
+        core.Model.load("/nonexistent.saslmodel")
+
+
+def test_stage_images(core):
+    st = core.stage_images(str(real_clip("sgbfss_signer_640x480.mp4")), 60)
+    assert st["face"].shape == (480, 640, 3)
+    for k in ("skin", "motion", "moving_skin", "cleaned"):
+        assert st[k].shape == (480, 640)
+    assert st["features"].shape == (30, 40)
+    assert st["face_found"] and st["cleaned"].any()
+
+
+def test_grid_helpers_match_design(core):
+    face = (270.0, 140.0, 100.0, 100.0)  # s = 50, centre (320, 190), origin (-30, 40)
+    assert core.pixel_to_cell(-30, 40, face) == 1
+    assert core.pixel_to_cell(10_000, 10_000, face) == 168
+    for cell in range(1, 169):
+        x, y = core.cell_centre(cell, face)
+        assert core.pixel_to_cell(x, y, face) == cell
