@@ -57,6 +57,7 @@ train options:
   --log2c BEGIN,END,STEP --log2g BEGIN,END,STEP --folds K --threads N
   --no-probability               skip libsvm's probability model (faster training)
   --info TEXT                    free text stored in the model
+  --verbose                      also show libsvm's own output
 )";
 
 struct Args {
@@ -75,7 +76,7 @@ struct Args {
   }
 };
 
-const std::vector<std::string> kFlags = {"--preload", "--quiet", "--grid-search", "--no-probability", "--help"};
+const std::vector<std::string> kFlags = {"--preload", "--quiet", "--verbose", "--grid-search", "--no-probability", "--help"};
 
 Args parse_args(int argc, char** argv) {
   Args a;
@@ -229,7 +230,8 @@ int cmd_extract(const Args& a) {
 
 int cmd_train(const Args& a) {
   check_options(a, {"--data", "--out", "--preset", "--set", "--backend", "--preload", "--quiet", "--C", "--gamma",
-                    "--grid-search", "--log2c", "--log2g", "--folds", "--threads", "--no-probability", "--info"});
+                    "--grid-search", "--log2c", "--log2g", "--folds", "--threads", "--no-probability", "--info",
+                    "--verbose"});
   if (!a.positional.empty()) throw UsageError("sasl train takes its inputs as --data FEATURES|VIDEO LABELS");
   const auto data = a.all("--data");
   if (data.empty()) throw UsageError("sasl train needs at least one --data FEATURES|VIDEO LABELS");
@@ -276,13 +278,14 @@ int cmd_train(const Args& a) {
     if (!a.has("--quiet")) std::printf("%s: %zu labelled processed frames\n", source.c_str(), s.size());
     samples.insert(samples.end(), std::make_move_iterator(s.begin()), std::make_move_iterator(s.end()));
   }
-  const bool quiet = a.has("--quiet");
+  const bool quiet = a.has("--quiet"), verbose = a.has("--verbose");
   TrainReport report;
-  WristModel model = train_model(samples, params, grid, svm, search,
-                                 [quiet](const std::string& line) {
-                                   if (!quiet) std::fprintf(stderr, "%s", line.c_str());
-                                 },
-                                 &report);
+  // Our own lines always (unless --quiet); libsvm's optimiser chatter only with --verbose.
+  auto log = [quiet, verbose](const std::string& line) {
+    const bool ours = line.rfind("grid search", 0) == 0 || line.rfind("training ", 0) == 0;
+    if (!quiet && (ours || verbose)) std::fprintf(stderr, "%s", line.c_str());
+  };
+  WristModel model = train_model(samples, params, grid, svm, search, log, &report);
   model.info = a.get("--info", "trained by sasl train on " + std::to_string(samples.size()) + " frames");
   model.save(a.get("--out"));
   if (!quiet) {
@@ -303,6 +306,10 @@ int cmd_predict(const Args& a) {
   if (!a.has("--out")) throw UsageError("sasl predict needs --out PRED.csv");
   const WristModel model = WristModel::load(a.get("--model"));
   const ExtractionParams p = extraction_params(a, model.extraction);
+  if (p.feature_width != model.extraction.feature_width || p.feature_height != model.extraction.feature_height)
+    throw Error("model '" + a.get("--model") + "' was trained on " + std::to_string(model.extraction.feature_width) + "x" +
+                std::to_string(model.extraction.feature_height) + " features, these settings make " +
+                std::to_string(p.feature_width) + "x" + std::to_string(p.feature_height));
   const std::string diff = describe_differences(model.extraction, p);
   if (!diff.empty() && !a.has("--quiet"))
     std::fprintf(stderr, "note: predicting with settings other than the model was trained with: %s\n", diff.c_str());

@@ -130,7 +130,10 @@ PYBIND11_MODULE(_core, m) {
   });
 
   m.attr("__version__") = SASL_VERSION;
-  m.def("has_cuda", [] { return std::find(available_backends().begin(), available_backends().end(), "cuda") != available_backends().end(); },
+  m.def("has_cuda", [] {
+          const auto backends = available_backends();
+          return std::find(backends.begin(), backends.end(), "cuda") != backends.end();
+        },
         "True when the CUDA backend can be used");
   m.def("available_backends", &available_backends);
   m.def("cuda_built", &cuda_built);

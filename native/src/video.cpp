@@ -3,6 +3,7 @@
 #include <sys/stat.h>
 
 #include <cmath>
+#include <cstdlib>
 #include <cstdio>
 #include <fstream>
 #include <sstream>
@@ -167,6 +168,10 @@ bool looks_like_y4m(const std::string& path) {
 }  // namespace
 
 std::unique_ptr<FrameSource> open_video(const std::string& path, bool preload) {
+  // FFmpeg prints its own complaints ("moov atom not found") on stderr before we can say ours;
+  // OpenCV reads this once, at its first use of FFmpeg. -8 is AV_LOG_QUIET. A user's value wins.
+  static const bool quiet_ffmpeg = setenv("OPENCV_FFMPEG_LOGLEVEL", "-8", 0) == 0;
+  (void)quiet_ffmpeg;
   struct stat st {};
   if (path.empty()) throw Error("no video given");
   if (stat(path.c_str(), &st) != 0) throw Error("cannot read video '" + path + "': file not found");

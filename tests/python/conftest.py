@@ -57,4 +57,4 @@ def make_clip(directory, name, seed, frames=90, width=640, height=480, fps=15, e
 def clips(tmp_path_factory):
     """Two procedural clips with different motion: one to train on, one to test on."""
     d = tmp_path_factory.mktemp("clips")
-    return {"train": make_clip(d, "train", seed=11, frames=240), "test": make_clip(d, "test", seed=23, frames=120)}
+    return {"train": make_clip(d, "train", seed=12, frames=600), "test": make_clip(d, "test", seed=23, frames=120)}

@@ -21,7 +21,7 @@ def test_train_then_predict_on_other_motion(sasl_bin, clips, tmp_path):
     model = tmp_path / "m.saslmodel"
     feats = tmp_path / "train.saslfeat"
     run_sasl("extract", train_video, "--out", feats)
-    run_sasl("train", "--data", feats, train_labels, "--out", model, "--C", "8", "--gamma", "0.03")
+    run_sasl("train", "--data", feats, train_labels, "--out", model, "--no-probability", "--quiet")  # thesis C and gamma
     pred = tmp_path / "p.csv"
     run_sasl("predict", test_video, "--model", model, "--out", pred)
 
