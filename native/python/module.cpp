@@ -183,7 +183,7 @@ PYBIND11_MODULE(_core, m) {
       "analyse",
       [](const std::string& video, const WristModel* model, const std::string& preset,
          const std::map<std::string, std::string>& params, const std::string& backend, bool preload, py::object progress,
-         bool with_features) {
+         bool with_features, const std::string& csv_out) {
         const ExtractionParams p = params_from(preset, params, model);
         AnalysisOptions o;
         o.backend = backend;
@@ -194,13 +194,18 @@ PYBIND11_MODULE(_core, m) {
         {
           py::gil_scoped_release release;
           r = analyse_video(video, p, model, o);
+          if (!csv_out.empty()) write_predictions_csv(csv_out, r);
         }
-        return to_python(r, model, with_features);
+        py::dict d = to_python(r, model, with_features);
+        d["params"] = to_map(p);
+        return d;
       },
       py::arg("video"), py::arg("model") = nullptr, py::arg("preset") = "", py::arg("params") = std::map<std::string, std::string>{},
       py::arg("backend") = "cpu", py::arg("preload") = false, py::arg("progress") = py::none(), py::arg("with_features") = false,
+      py::arg("csv_out") = "",
       "Analyse a video. model may be None (extraction only). progress(done, total) -> False cancels "
-      "(raises Cancelled). Returns a dict of NumPy arrays, one row per frame.");
+      "(raises Cancelled). Returns a dict of NumPy arrays, one row per frame, and the parameters used. "
+      "csv_out: also write PRED.csv (design section 5) there, atomically.");
 
   m.def(
       "stage_images",

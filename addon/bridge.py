@@ -1,0 +1,158 @@
+"""The one place where Python touches the compiled module (sasl._core), as Cycles' bridge does.
+
+The module is looked for, in order: next to this add-on (the installed zip ships it in
+``native/``), in $SASL_NATIVE_PATH, and in the source tree's ``build/python`` (development).
+Everything else in the add-on calls the functions here and sees plain Python and NumPy values.
+"""
+import importlib
+import os
+import sys
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+SOURCE_ROOT = os.path.dirname(HERE)  # the repository root when running from the source tree
+
+_module = None
+_import_error = None
+_module_dir = None
+
+
+class NativeError(Exception):
+    """A problem the user can act on (bad video, bad model, missing module): shown with self.report."""
+
+
+class Cancelled(Exception):
+    pass
+
+
+def _candidate_dirs():
+    yield os.path.join(HERE, "native")
+    env = os.environ.get("SASL_NATIVE_PATH")
+    if env:
+        yield env
+    yield os.path.join(SOURCE_ROOT, "build", "python")
+
+
+def native():
+    """The compiled module, imported on first use; raises NativeError if it cannot be found."""
+    global _module, _import_error, _module_dir
+    if _module is not None:
+        return _module
+    errors = []
+    for d in _candidate_dirs():
+        if not os.path.isdir(os.path.join(d, "sasl")):
+            continue
+        sys.path.insert(0, d)
+        try:
+            _module = importlib.import_module("sasl")
+            _module_dir = d
+            return _module
+        except ImportError as e:  # e.g. built for another Python
+            errors.append(f"{d}: {e}")
+            sys.modules.pop("sasl", None)
+        finally:
+            sys.path.remove(d)
+    _import_error = "; ".join(errors) or "not found in " + ", ".join(_candidate_dirs())
+    raise NativeError("the native module sasl._core is missing (" + _import_error + "); build it with "
+                      "`python3 build_addon.py` or install the add-on zip")
+
+
+def status():
+    """(ok, text) for the preferences and the panel."""
+    try:
+        m = native()
+    except NativeError as e:
+        return False, str(e)
+    devices = ", ".join(d["name"] for d in m.cuda_devices()) or "none"
+    return True, f"sasl {m.__version__} from {_module_dir}; backends {', '.join(m.available_backends())}; CUDA devices: {devices}"
+
+
+def available_backends():
+    try:
+        return list(native().available_backends())
+    except NativeError:
+        return ["cpu"]
+
+
+def param_table():
+    return list(native().param_table())
+
+
+def preset_params(preset):
+    return dict(native().preset_params(preset))
+
+
+def default_model_path():
+    for p in (os.path.join(HERE, "data", "default.saslmodel"), os.path.join(SOURCE_ROOT, "models", "default.saslmodel")):
+        if os.path.isfile(p):
+            return p
+    return ""
+
+
+def bundled_cascade():
+    """The cascade shipped in the zip, used when OpenCV's own data folder is absent."""
+    p = os.path.join(HERE, "data", "haarcascade_frontalface_alt2.xml")
+    return p if os.path.isfile(p) else ""
+
+
+_model_cache = {}
+
+
+def load_model(path):
+    if not path:
+        raise NativeError("no model chosen (set one in the panel or the add-on preferences)")
+    if not os.path.isfile(path):
+        raise NativeError(f"model '{path}' not found")
+    key = (os.path.abspath(path), os.path.getmtime(path))
+    if key not in _model_cache:
+        m = native()
+        try:
+            _model_cache.clear()
+            _model_cache[key] = m.Model.load(path)
+        except m.Error as e:
+            raise NativeError(str(e)) from None
+    return _model_cache[key]
+
+
+def model_params(path):
+    return dict(load_model(path).params)
+
+
+def _with_cascade(params):
+    params = dict(params)
+    if not params.get("cascade") and bundled_cascade() and not os.path.isfile(
+            "/usr/share/opencv4/haarcascades/haarcascade_frontalface_alt2.xml"):
+        params["cascade"] = bundled_cascade()
+    return params
+
+
+def analyse(video, model_path, params, preset="", backend="cpu", progress=None, csv_out=""):
+    """Runs the native pipeline; returns the module's dict of NumPy arrays. Thread-safe: called
+    from the modal operator's worker thread with the GIL released inside."""
+    m = native()
+    if not video:
+        raise NativeError("no video chosen")
+    if not os.path.isfile(video):
+        raise NativeError(f"video '{video}' not found")
+    model = load_model(model_path)
+    try:
+        return m.analyse(video, model, preset=preset, params=_with_cascade(params), backend=backend, progress=progress,
+                         csv_out=csv_out)
+    except m.Cancelled:
+        raise Cancelled() from None
+    except m.Error as e:
+        raise NativeError(str(e)) from None
+
+
+def stage_images(video, frame, params, preset="", model_path="", backend="cpu"):
+    m = native()
+    if not video or not os.path.isfile(video):
+        raise NativeError(f"video '{video}' not found" if video else "no video chosen")
+    model = load_model(model_path) if model_path else None
+    try:
+        return m.stage_images(video, frame, preset=preset, params=_with_cascade(params), model=model, backend=backend)
+    except m.Error as e:
+        raise NativeError(str(e)) from None
+
+
+def cell_centre(cell, face):
+    return native().cell_centre(cell, face)

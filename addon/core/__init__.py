@@ -1,0 +1,1 @@
+"""Blender-side logic without UI: cell mapping, keyframes, animation, preview images."""

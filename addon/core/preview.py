@@ -1,0 +1,78 @@
+"""Stage images of one frame as Blender images, with the wrist grid and predicted cells drawn."""
+import bpy
+import numpy as np
+
+from .mapping import COLS, ORIGIN_LEFT, ORIGIN_UP, ROWS
+
+STAGES = [("face", "1 face"), ("skin", "2 skin"), ("motion", "3 motion"), ("moving_skin", "4 moving skin"),
+          ("cleaned", "5 cleaned"), ("features", "6 features 40x30")]
+PREFIX = "SASL "
+
+
+def draw_grid(rgb, face_box, right_cell=0, left_cell=0):
+    """Grid lines around the face and the predicted cells filled (right red, left blue), in place."""
+    x, y, w, h = face_box
+    if w <= 0:
+        return rgb
+    s = w / 2
+    x0, y0 = x + w / 2 - ORIGIN_LEFT * s, y + h / 2 - ORIGIN_UP * s
+    H, W = rgb.shape[:2]
+
+    def fill(cell, colour):
+        if cell <= 0:
+            return
+        c, r = (cell - 1) % COLS, (cell - 1) // COLS
+        xa, ya = int(round(x0 + c * s)), int(round(y0 + r * s))
+        xb, yb = int(round(xa + s)), int(round(ya + s))
+        xa, ya, xb, yb = max(xa, 0), max(ya, 0), min(xb, W), min(yb, H)
+        if xa < xb and ya < yb:
+            rgb[ya:yb, xa:xb] = (0.5 * rgb[ya:yb, xa:xb] + 0.5 * np.array(colour)).astype(rgb.dtype)
+
+    fill(right_cell, (0, 0, 255))  # BGR: red
+    fill(left_cell, (255, 0, 0))   # blue
+    for c in range(COLS + 1):
+        xi = int(round(x0 + c * s))
+        if 0 <= xi < W:
+            rgb[max(int(y0), 0):min(int(y0 + ROWS * s), H), xi] = (255, 255, 0)
+    for r in range(ROWS + 1):
+        yi = int(round(y0 + r * s))
+        if 0 <= yi < H:
+            rgb[yi, max(int(x0), 0):min(int(x0 + COLS * s), W)] = (255, 255, 0)
+    return rgb
+
+
+def to_blender_image(name, array):
+    """An 8-bit grey or BGR array as a Blender image (RGBA floats, rows bottom-up)."""
+    if array.ndim == 2:
+        rgb = np.repeat(array[:, :, None], 3, axis=2)
+    else:
+        rgb = array[:, :, ::-1]  # BGR -> RGB
+    h, w = rgb.shape[:2]
+    rgba = np.ones((h, w, 4), dtype=np.float32)
+    rgba[:, :, :3] = rgb.astype(np.float32) / 255.0
+    img = bpy.data.images.get(name)
+    if img is None or tuple(img.size) != (w, h):
+        if img is not None:
+            bpy.data.images.remove(img)
+        img = bpy.data.images.new(name, w, h, alpha=False)
+    img.pixels.foreach_set(rgba[::-1].ravel())
+    img.update()
+    return img
+
+
+def show_stages(stages):
+    """Creates or refreshes one image per stage; returns them in stage order."""
+    face = stages["face"].copy()
+    draw_grid(face, stages["face_box"], stages["right_cell"], stages["left_cell"])
+    images = []
+    for key, label in STAGES:
+        arr = face if key == "face" else stages[key]
+        if arr is None or arr.size == 0:
+            continue
+        images.append(to_blender_image(PREFIX + label, arr))
+    return images
+
+
+def remove_images():
+    for img in [i for i in bpy.data.images if i.name.startswith(PREFIX)]:
+        bpy.data.images.remove(img)

@@ -1,0 +1,157 @@
+"""Batch runs without a window (design section 6):
+
+    blender -b --factory-startup -P addon/headless.py -- animate VIDEO... --out DIR
+            [--model M] [--render] [--backend cpu|cuda] [--preset default|mod|orig] [--set NAME=VALUE]...
+            [--interpolation BEZIER|LINEAR|CONSTANT]
+
+Per video: DIR/<stem>.blend (our avatar, keyed), DIR/<stem>.csv (PRED.csv columns) and with
+--render DIR/<stem>.mp4 (input left, avatar right, the video's frame rate). One summary line per
+video; a failing video is reported and the batch goes on; the exit code is 1 if any failed.
+"""
+import argparse
+import importlib
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+
+import bpy
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.dirname(HERE))
+addon = importlib.import_module(os.path.basename(HERE))  # this folder is the add-on package
+from importlib import import_module  # noqa: E402
+
+bridge = import_module(addon.__name__ + ".bridge")
+animate = import_module(addon.__name__ + ".core.animate")
+properties = import_module(addon.__name__ + ".properties")
+operators = import_module(addon.__name__ + ".operators")
+
+
+def parse(argv):
+    p = argparse.ArgumentParser(prog="headless.py", description="Animate the SASL avatar from sign videos")
+    sub = p.add_subparsers(dest="command", required=True)
+    a = sub.add_parser("animate")
+    a.add_argument("videos", nargs="+")
+    a.add_argument("--out", required=True, help="output folder")
+    a.add_argument("--model", default="", help="model (default: the bundled default model)")
+    a.add_argument("--render", action="store_true", help="also write a side-by-side MP4")
+    a.add_argument("--backend", default="cpu")
+    a.add_argument("--preset", default="", help="default, mod or orig (default: the model's)")
+    a.add_argument("--set", action="append", default=[], metavar="NAME=VALUE")
+    a.add_argument("--interpolation", default="BEZIER", choices=["BEZIER", "LINEAR", "CONSTANT"])
+    return p.parse_args(argv)
+
+
+def fresh_scene():
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    info = import_module(addon.__name__ + ".avatar_loader").build_avatar(scene)
+    operators.use_avatar(scene, info)
+    return scene
+
+
+def save_blend(path):
+    tmp = os.path.join(os.path.dirname(path), "." + os.path.basename(path) + ".tmp.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=tmp, copy=True, check_existing=False)
+    os.replace(tmp, path)
+
+
+def render_side_by_side(scene, video, out_mp4, fps):
+    ffmpeg = shutil.which("ffmpeg")
+    if not ffmpeg:
+        raise RuntimeError("--render needs ffmpeg (apt-get install ffmpeg)")
+    with tempfile.TemporaryDirectory(prefix="sasl_render_") as tmp:
+        r = scene.render
+        r.engine = 'BLENDER_WORKBENCH'
+        r.resolution_x, r.resolution_y, r.resolution_percentage = 640, 480, 100
+        r.image_settings.file_format = 'PNG'
+        r.filepath = os.path.join(tmp, "f_")
+        bpy.ops.render.render(animation=True, scene=scene.name)
+        part = os.path.join(os.path.dirname(out_mp4), "." + os.path.basename(out_mp4) + ".tmp.mp4")
+        cmd = [ffmpeg, "-v", "error", "-y", "-i", video, "-framerate", f"{fps:.6f}", "-start_number", str(scene.frame_start),
+               "-i", os.path.join(tmp, "f_%04d.png"), "-filter_complex",
+               "[0:v]scale=640:480:force_original_aspect_ratio=decrease,pad=640:480:(ow-iw)/2:(oh-ih)/2,setsar=1[a];"
+               "[1:v]scale=640:480,setsar=1[b];[a][b]hstack=inputs=2[v]",
+               "-map", "[v]", "-r", f"{fps:.6f}", "-c:v", "libx264", "-pix_fmt", "yuv420p", "-shortest", part]
+        done = subprocess.run(cmd, capture_output=True, text=True)
+        if done.returncode != 0:
+            if os.path.exists(part):
+                os.remove(part)
+            raise RuntimeError("ffmpeg failed: " + done.stderr.strip().splitlines()[-1] if done.stderr.strip() else "ffmpeg failed")
+        os.replace(part, out_mp4)
+
+
+def animate_one(video, args, out_dir):
+    stem = os.path.splitext(os.path.basename(video))[0]
+    scene = fresh_scene()
+    s = scene.sasl
+    s.video = os.path.abspath(video)
+    model = os.path.abspath(args.model) if args.model else bridge.default_model_path()
+    s.model = model
+    s.interpolation = args.interpolation
+    values = bridge.preset_params(args.preset) if args.preset else bridge.model_params(model)
+    for kv in args.set:
+        name, sep, value = kv.partition("=")
+        if not sep:
+            raise bridge.NativeError(f"--set needs NAME=VALUE, got '{kv}'")
+        values[name] = value
+    properties.set_param_values(s.params, values)
+    unknown = set(values) - {p["name"] for p in properties.PARAM_TABLE} - {"preset"}
+    if unknown:
+        raise bridge.NativeError("unknown parameter " + ", ".join(sorted(unknown)))
+    backend = args.backend if args.backend in bridge.available_backends() else None
+    if backend is None:
+        print(f"{stem}: backend {args.backend} is not available here: using CPU", flush=True)
+        backend = "cpu"
+    csv_path = os.path.join(out_dir, stem + ".csv")
+    last = [0.0]
+
+    def progress(done, total):
+        now = time.monotonic()
+        if now - last[0] > 2 or done == total:
+            last[0] = now
+            print(f"  {stem}: frame {done}/{total}", flush=True)
+        return True
+
+    result = bridge.analyse(s.video, model, properties.param_values(s.params), args.preset or "", backend,
+                            progress=progress, csv_out=csv_path)
+    summary = animate.apply_result(bpy.context, s, result, s.video)
+    blend = os.path.join(out_dir, stem + ".blend")
+    save_blend(blend)
+    written = [blend, csv_path]
+    if args.render:
+        mp4 = os.path.join(out_dir, stem + ".mp4")
+        render_side_by_side(scene, s.video, mp4, result["fps"])
+        written.append(mp4)
+    return (f"{stem}: {summary.frames} frames, {summary.processed} processed, {summary.faces} faces found, "
+            f"{summary.fps:.0f} frames/s analysis; wrote " + ", ".join(os.path.basename(w) for w in written))
+
+
+def main(argv):
+    args = parse(argv)
+    try:
+        bridge.native()
+    except bridge.NativeError as e:
+        print("headless: " + str(e), file=sys.stderr)
+        return 1
+    os.makedirs(args.out, exist_ok=True)
+    addon.register()
+    failed = 0
+    for video in args.videos:
+        try:
+            print(animate_one(video, args, args.out), flush=True)
+        except (bridge.NativeError, animate.AnimateError, RuntimeError, OSError, ValueError) as e:
+            failed += 1
+            print(f"{os.path.basename(video)}: FAILED: {e}", flush=True)
+    print(f"headless: {len(args.videos) - failed} of {len(args.videos)} videos animated", flush=True)
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    argv = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else []
+    code = main(argv)
+    sys.stdout.flush()
+    sys.exit(code)

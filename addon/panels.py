@@ -1,0 +1,134 @@
+"""The sidebar panel (3D viewport > N panel > SASL)."""
+import bpy
+
+from . import bridge, properties
+from .core import preview
+
+GROUPS = [("face", "Face detection"), ("skin", "Skin"), ("motion", "Motion"), ("gate", "Motion gate"),
+          ("morphology", "Morphology"), ("features", "Alignment and features")]
+
+
+class SASL_PT_main(bpy.types.Panel):
+    bl_space_type = 'VIEW_3D'
+    bl_region_type = 'UI'
+    bl_category = "SASL"
+    bl_label = "Sign to avatar"
+
+    def draw(self, context):
+        layout = self.layout
+        s = context.scene.sasl
+        ok, text = bridge.status()
+        if not ok:
+            box = layout.box()
+            box.alert = True
+            box.label(text="Native module missing", icon='ERROR')
+            box.label(text="Run build_addon.py or install the zip")
+        col = layout.column()
+        col.prop(s, "video")
+        col.prop(s, "model")
+        row = col.row(align=True)
+        row.prop(s, "preset")
+        row.operator("sasl.reset_params", text="", icon='LOOP_BACK')
+        row.operator("sasl.load_model_params", text="", icon='IMPORT')
+        col.prop(s, "backend")
+        col.separator()
+        if s.running:
+            col.prop(s, "progress", text="Analysing (Esc cancels)", slider=True)
+        else:
+            col.operator("sasl.animate", icon='PLAY')
+        col.operator("sasl.clear_animation", icon='X')
+        r = s.result
+        if r.frames:
+            box = layout.box()
+            box.label(text=r.video, icon='FILE_MOVIE')
+            box.label(text=f"{r.frames} frames, {r.processed} processed, {r.faces} faces")
+            box.label(text=f"{r.fps:.0f} frames per second")
+
+
+class SASL_PT_rig(bpy.types.Panel):
+    bl_space_type = 'VIEW_3D'
+    bl_region_type = 'UI'
+    bl_category = "SASL"
+    bl_parent_id = "SASL_PT_main"
+    bl_label = "Target rig"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    def draw(self, context):
+        s = context.scene.sasl
+        col = self.layout.column()
+        col.operator("sasl.add_avatar", icon='ARMATURE_DATA')
+        col.prop(s, "armature")
+        col.prop(s, "target_right")
+        col.prop(s, "target_left")
+        measured = s.armature is not None and "sasl_face_width" in s.armature
+        sub = col.column()
+        sub.enabled = not measured
+        sub.prop(s, "face_centre")
+        sub.prop(s, "face_width")
+        col.prop(s, "depth")
+        col.prop(s, "clamp_reach")
+        col.prop(s, "interpolation")
+        col.prop(s, "show_video")
+
+
+class SASL_PT_preview(bpy.types.Panel):
+    bl_space_type = 'VIEW_3D'
+    bl_region_type = 'UI'
+    bl_category = "SASL"
+    bl_parent_id = "SASL_PT_main"
+    bl_label = "Preview"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    def draw(self, context):
+        s = context.scene.sasl
+        col = self.layout.column()
+        row = col.row(align=True)
+        row.operator("sasl.preview", icon='IMAGE_DATA')
+        row.prop(s, "live_preview", toggle=True, icon='FILE_REFRESH', text="")
+        images = [i for i in bpy.data.images if i.name.startswith(preview.PREFIX)]
+        if not images:
+            col.label(text="Stage images of the current frame appear here")
+            return
+        col.prop(s, "preview_stage", text="Stage")
+        img = images[min(s.preview_stage, len(images) - 1)]
+        col.label(text=img.name[len(preview.PREFIX):])
+        img.preview_ensure()
+        col.template_icon(icon_value=img.preview.icon_id, scale=10.0)
+
+
+def _group_panel(group, label):
+    def draw(self, context):
+        params = context.scene.sasl.params
+        col = self.layout.column()
+        for p in properties.PARAM_TABLE:
+            if p["group"] == group:
+                col.prop(params, p["name"])
+
+    return type(f"SASL_PT_params_{group}", (bpy.types.Panel,), {
+        "bl_space_type": 'VIEW_3D', "bl_region_type": 'UI', "bl_category": "SASL", "bl_parent_id": "SASL_PT_params",
+        "bl_label": label, "bl_options": {'DEFAULT_CLOSED'}, "draw": draw})
+
+
+class SASL_PT_params(bpy.types.Panel):
+    bl_space_type = 'VIEW_3D'
+    bl_region_type = 'UI'
+    bl_category = "SASL"
+    bl_parent_id = "SASL_PT_main"
+    bl_label = "Parameters"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    def draw(self, context):
+        self.layout.label(text=f"Starting from preset: {context.scene.sasl.preset}")
+
+
+classes = [SASL_PT_main, SASL_PT_rig, SASL_PT_preview, SASL_PT_params] + [_group_panel(g, l) for g, l in GROUPS]
+
+
+def register():
+    for c in classes:
+        bpy.utils.register_class(c)
+
+
+def unregister():
+    for c in reversed(classes):
+        bpy.utils.unregister_class(c)

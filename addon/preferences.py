@@ -1,0 +1,35 @@
+import bpy
+from bpy.props import EnumProperty, StringProperty
+
+from . import bridge
+
+
+def _backend_items(self, context):
+    return [(b, b.upper(), "") for b in bridge.available_backends()]
+
+
+class SASL_AddonPreferences(bpy.types.AddonPreferences):
+    bl_idname = __package__
+
+    model_path: StringProperty(name="Default model", subtype='FILE_PATH',
+                               description="Model used when the panel names none (empty: the bundled default)")
+    backend: EnumProperty(name="Default backend", items=_backend_items)
+
+    def draw(self, context):
+        layout = self.layout
+        layout.prop(self, "model_path")
+        layout.label(text="Bundled default: " + (bridge.default_model_path() or "none"))
+        layout.prop(self, "backend")
+        ok, text = bridge.status()
+        box = layout.box()
+        box.label(text="Native module: " + ("found" if ok else "missing"), icon='CHECKMARK' if ok else 'ERROR')
+        for chunk in [text[i:i + 90] for i in range(0, len(text), 90)]:
+            box.label(text=chunk)
+
+
+def register():
+    bpy.utils.register_class(SASL_AddonPreferences)
+
+
+def unregister():
+    bpy.utils.unregister_class(SASL_AddonPreferences)

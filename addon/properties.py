@@ -1,0 +1,143 @@
+"""Scene properties: the panel's inputs, every extraction parameter (built from the native
+module's parameter table, so a parameter added in C++ appears here by itself), and the result."""
+import bpy
+from bpy.props import (BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty, IntProperty,
+                       PointerProperty, StringProperty)
+
+from . import bridge
+from .core.keyframes import INTERPOLATIONS
+
+PRESETS = [("default", "Default", "The thesis's `mod` plus the adjustments real footage needs"),
+           ("mod", "Mod (Brown)", "The thesis's modified method, literally"),
+           ("orig", "Orig (Achmed)", "The thesis's original method, literally")]
+
+
+def _backend_items(self, context):
+    return [(b, b.upper(), f"Run the native work on the {b.upper()}") for b in bridge.available_backends()]
+
+
+def _schedule_preview(self, context):
+    from . import operators  # late: operators imports this module
+    operators.schedule_live_preview()
+
+
+def _load_preset(self, context):
+    try:
+        values = bridge.preset_params(self.preset)
+    except bridge.NativeError:
+        return
+    set_param_values(self.params, values)
+    _schedule_preview(self, context)
+
+
+def _is_armature(self, obj):
+    return obj.type == 'ARMATURE'
+
+
+def _param_annotations():
+    """One Blender property per native parameter, defaults from the `default` preset."""
+    try:
+        table = bridge.param_table()
+        defaults = bridge.preset_params("default")
+    except bridge.NativeError:
+        return {}, []
+    ann = {}
+    for p in table:
+        name, kind, desc = p["name"], p["kind"], f'{p["help"]}' + (f' [{p["unit"]}]' if p["unit"] else "")
+        value = defaults[name]
+        common = dict(name=name.replace("_", " ").capitalize(), description=desc, update=_schedule_preview)
+        if kind == "bool":
+            ann[name] = BoolProperty(default=value == "true", **common)
+        elif kind == "int":
+            ann[name] = IntProperty(default=int(value), min=int(p["min"]), max=int(min(p["max"], 2**31 - 1)), **common)
+        elif kind == "float":
+            ann[name] = FloatProperty(default=float(value), min=p["min"], max=min(p["max"], 1e9), precision=4, **common)
+        elif kind == "enum":
+            items = [(c, c, c) for c in p["choices"].split(",")]
+            ann[name] = EnumProperty(items=items, default=value, **common)
+        else:
+            ann[name] = StringProperty(default=value, subtype='FILE_PATH', **common)
+    return ann, table
+
+
+class SASL_PG_result(bpy.types.PropertyGroup):
+    video: StringProperty(name="Video")
+    frames: IntProperty(name="Frames")
+    processed: IntProperty(name="Processed frames")
+    faces: IntProperty(name="Faces found")
+    fps: FloatProperty(name="Frames per second")
+
+
+SASL_PG_params = None  # built in register(), from the native parameter table
+PARAM_TABLE = []
+
+
+class SASL_PG_settings(bpy.types.PropertyGroup):
+    video: StringProperty(name="Video", subtype='FILE_PATH', description="The sign video to analyse",
+                          update=_schedule_preview)
+    model: StringProperty(name="Model", subtype='FILE_PATH',
+                          description="Model (.saslmodel); empty = the add-on preferences' model or the bundled default")
+    preset: EnumProperty(name="Preset", items=PRESETS, default="default", update=_load_preset,
+                         description="Loads a preset's values into the parameters below")
+    backend: EnumProperty(name="Backend", items=_backend_items, description="CPU, or CUDA where available")
+    armature: PointerProperty(name="Armature", type=bpy.types.Object, poll=_is_armature,
+                              description="The rig (our avatar records its face size; other rigs use the values below)")
+    target_right: PointerProperty(name="Right wrist target", type=bpy.types.Object,
+                                  description="Object the signer's right wrist drives (IK_wrist.R on our avatar)")
+    target_left: PointerProperty(name="Left wrist target", type=bpy.types.Object,
+                                 description="Object the signer's left wrist drives (IK_wrist.L on our avatar)")
+    face_centre: FloatVectorProperty(name="Face centre", subtype='TRANSLATION', default=(0.0, 0.0, 1.6),
+                                     description="World position of the rig's face centre (rigs without SASL measurements)")
+    face_width: FloatProperty(name="Face width", default=0.16, min=0.01, unit='LENGTH',
+                              description="The rig's face width; grid cells are half of it (rigs without SASL measurements)")
+    depth: FloatProperty(name="Depth", default=0.25, min=0.0, unit='LENGTH',
+                         description="How far in front of the face the wrist plane stands")
+    clamp_reach: BoolProperty(name="Keep within reach", default=True,
+                              description="Pull cells beyond the arm's reach back onto it (our avatar)")
+    interpolation: EnumProperty(name="Interpolation", items=INTERPOLATIONS, default="BEZIER")
+    show_video: BoolProperty(name="Show video behind the avatar", default=True,
+                             description="The input video as the camera's background, in sync with the animation")
+    live_preview: BoolProperty(name="Live preview", default=False,
+                               description="Refresh the stage images when a parameter or the frame changes")
+    preview_stage: IntProperty(name="Stage", default=0, min=0, max=5)
+    progress: FloatProperty(name="Progress", subtype='PERCENTAGE', min=0, max=100)
+    running: BoolProperty(name="Running", default=False)
+    result: PointerProperty(type=SASL_PG_result)
+
+
+def param_values(params):
+    """The panel's parameters as the text values the native module takes."""
+    out = {}
+    for p in PARAM_TABLE:
+        v = getattr(params, p["name"])
+        out[p["name"]] = ("true" if v else "false") if p["kind"] == "bool" else repr(v) if p["kind"] == "float" else str(v)
+    return out
+
+
+def set_param_values(params, values):
+    for p in PARAM_TABLE:
+        if p["name"] not in values:
+            continue
+        v = values[p["name"]]
+        kind = p["kind"]
+        setattr(params, p["name"], v == "true" if kind == "bool" else int(v) if kind == "int"
+                else float(v) if kind == "float" else v)
+
+
+def register():
+    global SASL_PG_params, PARAM_TABLE
+    ann, PARAM_TABLE = _param_annotations()
+    SASL_PG_params = type("SASL_PG_params", (bpy.types.PropertyGroup,), {"__annotations__": ann})
+    bpy.utils.register_class(SASL_PG_params)
+    SASL_PG_settings.__annotations__["params"] = PointerProperty(type=SASL_PG_params)
+    bpy.utils.register_class(SASL_PG_result)
+    bpy.utils.register_class(SASL_PG_settings)
+    bpy.types.Scene.sasl = PointerProperty(type=SASL_PG_settings)
+
+
+def unregister():
+    del bpy.types.Scene.sasl
+    bpy.utils.unregister_class(SASL_PG_settings)
+    bpy.utils.unregister_class(SASL_PG_result)
+    bpy.utils.unregister_class(SASL_PG_params)
+    SASL_PG_settings.__annotations__.pop("params", None)
