@@ -66,6 +66,7 @@ def render_side_by_side(scene, video, out_mp4, fps):
     with tempfile.TemporaryDirectory(prefix="sasl_render_") as tmp:
         r = scene.render
         r.engine = 'BLENDER_WORKBENCH'
+        scene.display.render_aa = 'FXAA'  # the 8-sample default costs 4x the time for little gain here
         r.resolution_x, r.resolution_y, r.resolution_percentage = 640, 480, 100
         r.image_settings.file_format = 'PNG'
         r.filepath = os.path.join(tmp, "f_")
