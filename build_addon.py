@@ -25,10 +25,12 @@ MODEL = os.path.join(ROOT, "models", "default.saslmodel")
 AVATAR = os.path.join(ROOT, "avatar", "build_avatar.py")
 
 EPILOG = """\
-The module is linked against the build machine's shared OpenCV and libsvm libraries (Debian's
-libopencv-*406 and libsvm3 packages): the zip works on Debian 12 (or another system with the same
-libraries and the same Python as its Blender, e.g. Debian's Blender 3.4 with Python 3.11). For
-other targets build on that target, with --python pointing at the Python its Blender runs.
+The module is linked against the build machine's shared OpenCV and libsvm libraries (Debian 12's
+libopencv-*406 and libsvm3 packages) and imports NumPy: the zip works on Debian 12 with those
+packages and python3-numpy installed (Debian's Blender 3.4 runs the system Python 3.11; its
+package does not pull in python3-numpy), or on another system with the same libraries and the
+same Python as its Blender. For other targets build on that target, with
+--python pointing at the Python its Blender runs.
 """
 
 
@@ -86,7 +88,8 @@ def find_module(build_dir, suffix):
 def contents(build_dir, python):
     """(source path, path inside the zip) for every packed file."""
     for path, what in ((MODEL, "the default model (tools/make_default_model.sh)"),
-                       (CASCADE, "OpenCV's face cascade (apt-get install opencv-data)")):
+                       (CASCADE, "OpenCV's face cascade (apt-get install opencv-data)"),
+                       (AVATAR, "the avatar's build script, shipped as avatar_builder.py")):
         if not os.path.isfile(path):
             raise BuildError(f"{path} is missing: {what}")
     init, so = find_module(build_dir, ext_suffix(python))
@@ -99,11 +102,7 @@ def contents(build_dir, python):
     if not os.path.isfile(manifest):
         raise BuildError(f"{manifest} is missing")
     files.append((manifest, "blender_manifest.toml"))
-    if os.path.isfile(AVATAR):
-        files.append((AVATAR, "avatar_builder.py"))
-    else:
-        print(f"warning: {AVATAR} not found: the zip has no avatar builder ('Add SASL avatar' will not work; "
-              "other rigs will)", file=sys.stderr)
+    files.append((AVATAR, "avatar_builder.py"))
     files += [(init, "native/sasl/__init__.py"), (so, "native/sasl/" + os.path.basename(so)),
               (MODEL, "data/default.saslmodel"), (CASCADE, "data/" + os.path.basename(CASCADE))]
     return [(src, PACKAGE + "/" + dst.replace(os.sep, "/")) for src, dst in files]
@@ -128,13 +127,14 @@ def main(argv=None):
     p = argparse.ArgumentParser(description="Build the native module and pack the SASL Avatar add-on zip.",
                                 epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--python", default="/usr/bin/python3",
-                   help="the Python the module is built for: the one your Blender runs (default %(default)s)")
-    p.add_argument("--build-dir", default="build", help="CMake build folder (default %(default)s)")
+                   help="the Python the module is built for: the one your Blender runs (default %(default)s; "
+                        "use one --build-dir per Python)")
+    p.add_argument("--build-dir", default="", help="CMake build folder (default: build/ in the project root)")
     p.add_argument("--no-build", action="store_true", help="reuse the module already in the build folder")
     p.add_argument("--out", default="", help="the zip to write (default dist/sasl_avatar-<version>.zip)")
     p.add_argument("-j", "--jobs", type=int, default=os.cpu_count() or 1, help="parallel build jobs")
     args = p.parse_args(argv)
-    build_dir = os.path.abspath(args.build_dir if os.path.isabs(args.build_dir) else os.path.join(ROOT, args.build_dir))
+    build_dir = os.path.abspath(args.build_dir) if args.build_dir else os.path.join(ROOT, "build")
     try:
         version = addon_version()
         out = os.path.abspath(args.out) if args.out else os.path.join(ROOT, "dist", f"{PACKAGE}-{version}.zip")

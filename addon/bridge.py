@@ -56,21 +56,33 @@ def native():
                       "`python3 build_addon.py` or install the add-on zip")
 
 
+_status = None
+_backends = None
+
+
 def status():
-    """(ok, text) for the preferences and the panel."""
-    try:
-        m = native()
-    except NativeError as e:
-        return False, str(e)
-    devices = ", ".join(d["name"] for d in m.cuda_devices()) or "none"
-    return True, f"sasl {m.__version__} from {_module_dir}; backends {', '.join(m.available_backends())}; CUDA devices: {devices}"
+    """(ok, text) for the preferences and the panel; asked once (panels redraw often and device
+    discovery is not free)."""
+    global _status
+    if _status is None or not _status[0]:
+        try:
+            m = native()
+        except NativeError as e:
+            return False, str(e)
+        devices = ", ".join(d["name"] for d in m.cuda_devices()) or "none"
+        _status = (True, f"sasl {m.__version__} from {_module_dir}; backends {', '.join(available_backends())}; "
+                         f"CUDA devices: {devices}")
+    return _status
 
 
 def available_backends():
-    try:
-        return list(native().available_backends())
-    except NativeError:
-        return ["cpu"]
+    global _backends
+    if _backends is None:
+        try:
+            _backends = list(native().available_backends())
+        except NativeError:
+            return ["cpu"]
+    return _backends
 
 
 def param_table():

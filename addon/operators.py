@@ -232,7 +232,7 @@ class SASL_OT_add_avatar(bpy.types.Operator):
         from .avatar_loader import build_avatar
         try:
             info = build_avatar(context.scene)
-        except ValueError as e:
+        except (ValueError, OSError) as e:
             self.report({'ERROR'}, str(e))
             return {'CANCELLED'}
         use_avatar(context.scene, info)

@@ -1,0 +1,102 @@
+"""bpy.ops.sasl.animate() (EXEC, synchronous) keys each wrist target once per processed frame, at
+the mapped cells, replaces its keys when run again, and takes the scene's timing from the video.
+Run: blender -b --factory-startup --python-exit-code 1 -P this.py -- VIDEO"""
+import os
+import sys
+
+import bpy
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import common  # noqa: E402
+from common import TOL, check  # noqa: E402
+
+video = common.args()[0]
+addon = common.load_source_addon()
+bridge = common.sub(addon, "bridge")
+animate = common.sub(addon, "core.animate")
+mapping = common.sub(addon, "core.mapping")
+properties = common.sub(addon, "properties")
+operators = common.sub(addon, "operators")
+
+scene = bpy.context.scene
+s = scene.sasl
+right, left = common.setup_targets(addon, scene)
+s.video = video
+scene.render.fps, scene.render.fps_base, scene.frame_start, scene.frame_end = 24, 1.0, 7, 250  # not the video's
+
+ret = bpy.ops.sasl.animate()
+check(ret == {'FINISHED'}, f"animate returned {ret}")
+
+# The same analysis straight through the bridge (and the native module), same parameters.
+model = operators.resolve_model(bpy.context, s)
+check(os.path.samefile(model, bridge.default_model_path()), f"model {model} is not the bundled default")
+ref = bridge.analyse(video, model, properties.param_values(s.params), s.preset, "cpu")
+native = bridge.native().analyse(video, bridge.load_model(model), preset=s.preset,
+                                 params=properties.param_values(s.params))
+processed = [i for i in range(ref["frame_count"]) if ref["processed"][i]]
+n = len(processed)
+check(n > 0, "no processed frames in the test clip")
+check(n == int(native["processed"].sum()) == s.result.processed,
+      f"processed: panel {s.result.processed}, bridge {n}, native {int(native['processed'].sum())}")
+check(np.array_equal(native["right_cell"], ref["right_cell"]) and np.array_equal(native["left_cell"], ref["left_cell"]),
+      "bridge and native module disagree on the cells")
+check(s.result.frames == ref["frame_count"] and s.result.video == os.path.basename(video),
+      f"result {s.result.frames} frames of {s.result.video}")
+print(f"{ref['frame_count']} frames, {n} processed, keys expected at frames {processed[0] + 1}..{processed[-1] + 1}")
+
+frame = animate.avatar_frame(s)
+want_frames = [float(i + 1) for i in processed]
+
+
+def check_keys(obj, side, cells, interpolation):
+    curves = common.location_curves(addon, obj)
+    check(sorted(curves) == [0, 1, 2], f"{obj.name}: location curves {sorted(curves)}")
+    want = [mapping.cell_to_world(int(cells[i]), frame, side) for i in processed]
+    for axis, fc in curves.items():
+        kps = fc.keyframe_points
+        check(len(kps) == n, f"{obj.name}[{axis}]: {len(kps)} keys, {n} processed frames")
+        frames = [k.co[0] for k in kps]
+        check(frames == want_frames, f"{obj.name}[{axis}]: keys at {frames[:5]}..., want {want_frames[:5]}...")
+        for k, p, f in zip(kps, want, want_frames):
+            check(abs(k.co[1] - p[axis]) < TOL, f"{obj.name}[{axis}] frame {f}: key {k.co[1]}, want {p[axis]}")
+            check(abs(fc.evaluate(f) - p[axis]) < TOL, f"{obj.name}[{axis}] frame {f}: evaluates {fc.evaluate(f)}")
+            check(k.interpolation == interpolation, f"{obj.name}: interpolation {k.interpolation}")
+    # And the object itself sits on the point at a keyed frame.
+    f = int(want_frames[len(want_frames) // 2])
+    scene.frame_set(f)
+    p = want[len(want) // 2]
+    check(max(abs(a - b) for a, b in zip(obj.location, p)) < TOL, f"{obj.name} at frame {f}: {tuple(obj.location)}, want {p}")
+
+
+check(all(1 <= int(ref["right_cell"][i]) <= 168 and 1 <= int(ref["left_cell"][i]) <= 168 for i in processed),
+      "cells outside 1..168 on processed frames")
+check_keys(right, "R", ref["right_cell"], s.interpolation)
+check_keys(left, "L", ref["left_cell"], s.interpolation)
+
+# Scene timing from the video: 29.97 frames/s -> fps 30, fps_base 1.001; frames 1..frame_count.
+r = scene.render
+check(r.fps == round(ref["fps"]) and abs(r.fps / r.fps_base - ref["fps"]) < 1e-4,
+      f"fps {r.fps}/{r.fps_base}, video {ref['fps']}")
+if abs(ref["fps"] - 29.97) < 1e-3:
+    check(r.fps == 30 and abs(r.fps_base - 1.001) < 1e-3, f"29.97 frames/s gave fps {r.fps} fps_base {r.fps_base}")
+check((scene.frame_start, scene.frame_end) == (1, ref["frame_count"]), f"frame range {scene.frame_start}..{scene.frame_end}")
+
+# Again, with another interpolation: the keys are replaced, not added.
+actions = len(bpy.data.actions)
+s.interpolation = 'LINEAR'
+right.location = (9.0, 9.0, 9.0)
+ret = bpy.ops.sasl.animate()
+check(ret == {'FINISHED'}, f"second animate returned {ret}")
+check(len(bpy.data.actions) == actions, f"second run made new actions: {[a.name for a in bpy.data.actions]}")
+check_keys(right, "R", ref["right_cell"], 'LINEAR')
+check_keys(left, "L", ref["left_cell"], 'LINEAR')
+for obj in (right, left):
+    curves = common.sub(addon, "core.keyframes").fcurve_collection(obj, create=False)
+    check(len([fc for fc in curves if fc.data_path == "location"]) == 3, f"{obj.name}: duplicated curves")
+check(common.sub(addon, "core.keyframes").key_count(right) == n, "key_count disagrees")
+
+# Clear animation removes the keys.
+check(bpy.ops.sasl.clear_animation() == {'FINISHED'}, "clear_animation failed")
+check(not common.location_curves(addon, right) and not common.location_curves(addon, left), "keys left after clear")
+print(f"ANIMATE OK: {n} keys per target, positions within {TOL}, re-run replaced them, fps {r.fps}/{r.fps_base:.6f}")

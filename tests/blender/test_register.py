@@ -1,0 +1,76 @@
+"""register() then unregister() leaves no trace (Scene.sasl, SASL classes, handlers), and
+registering again works. Run: blender -b --factory-startup --python-exit-code 1 -P this.py"""
+import os
+import sys
+
+import bpy
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import common  # noqa: E402
+from common import check  # noqa: E402
+
+
+def sasl_types():
+    return sorted(n for n in dir(bpy.types) if n.startswith("SASL"))
+
+
+def addon_classes(addon):
+    """Every Blender class the add-on defines (operators, panels, property groups, preferences)."""
+    props = common.sub(addon, "properties")
+    found = []
+    for mod in ("operators", "panels", "preferences", "properties"):
+        m = common.sub(addon, mod)
+        found += list(getattr(m, "classes", ()))
+        found += [v for v in vars(m).values()
+                  if isinstance(v, type) and issubclass(v, bpy.types.bpy_struct) and v.__module__ == m.__name__]
+    if props.SASL_PG_params is not None:
+        found.append(props.SASL_PG_params)
+    return list(dict.fromkeys(found))
+
+
+def handler_names():
+    out = []
+    for name in dir(bpy.app.handlers):
+        lst = getattr(bpy.app.handlers, name)
+        if isinstance(lst, list):
+            out += [f"{name}:{getattr(h, '__name__', h)}" for h in lst
+                    if getattr(h, "__module__", "").startswith("addon")]
+    return out
+
+
+before_types, before_handlers = sasl_types(), handler_names()
+check(not before_types and not hasattr(bpy.types.Scene, "sasl"), "SASL already registered before the test")
+
+addon = common.load_source_addon()
+classes = addon_classes(addon)
+check(hasattr(bpy.types.Scene, "sasl"), "Scene.sasl missing after register()")
+check(all(c.is_registered for c in classes), "not registered: " + ", ".join(c.__name__ for c in classes if not c.is_registered))
+check("SASL_OT_animate" in sasl_types() and "SASL_PT_main" in sasl_types(), f"types after register: {sasl_types()}")
+check(handler_names(), "no frame-change handler after register()")
+check(bpy.context.scene.sasl.params.skin_threshold > 0, "parameters not built from the native table")
+print(f"registered: {len(classes)} classes, handlers {handler_names()}")
+
+for round_ in (1, 2):
+    addon.unregister()
+    check(not hasattr(bpy.types.Scene, "sasl"), f"round {round_}: Scene.sasl left after unregister()")
+    check(sasl_types() == before_types, f"round {round_}: SASL types left: {sasl_types()}")
+    left = [c.__name__ for c in addon_classes(addon) if c.is_registered]
+    check(not left, f"round {round_}: classes still registered: {left}")
+    check(handler_names() == before_handlers, f"round {round_}: handlers left: {handler_names()}")
+    try:
+        bpy.ops.sasl.animate.get_rna_type()
+        check(False, f"round {round_}: bpy.ops.sasl.animate still there")
+    except KeyError:
+        pass
+    addon.register()  # again: must work, and the parameters must come back
+    s = bpy.context.scene.sasl
+    check(hasattr(bpy.types.Scene, "sasl") and s.params.erode_size > 0, f"round {round_}: register() again failed")
+    check(len(handler_names()) == 1, f"round {round_}: handler registered twice: {handler_names()}")
+    check(bpy.ops.sasl.reset_params() == {'FINISHED'}, f"round {round_}: operator after re-register failed")
+    s.params.erode_size = 3
+    check(s.params.erode_size == 3, "parameter not settable after re-register")
+
+addon.unregister()
+check(not hasattr(bpy.types.Scene, "sasl") and sasl_types() == before_types and handler_names() == before_handlers,
+      "trace left after the last unregister()")
+print("REGISTER OK: register/unregister x3, no trace left")
