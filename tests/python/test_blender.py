@@ -107,3 +107,8 @@ def test_zip_installs_into_a_clean_blender_and_animates(addon_zip, tmp_path):
     out = run_blender(SCRIPTS / "test_zip_install.py", addon_zip, real_clip(SHORT_CLIP), env=env)
     assert "ZIP OK" in out
     assert (user / "scripts" / "addons" / "sasl_avatar" / "native" / "sasl").is_dir()
+
+
+def test_avatar_rig_reaches_targets_naturally():
+    out = run_blender(ROOT / "tests" / "blender" / "test_avatar.py", ROOT)
+    assert "AVATAR OK" in out
