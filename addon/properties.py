@@ -90,7 +90,7 @@ class SASL_PG_settings(bpy.types.PropertyGroup):
                                      description="World position of the rig's face centre (rigs without SASL measurements)")
     face_width: FloatProperty(name="Face width", default=0.16, min=0.01, unit='LENGTH',
                               description="The rig's face width; grid cells are half of it (rigs without SASL measurements)")
-    depth: FloatProperty(name="Depth", default=0.25, min=0.0, unit='LENGTH',
+    depth: FloatProperty(name="Depth", default=0.12, min=0.0, unit='LENGTH',
                          description="How far in front of the face the wrist plane stands")
     clamp_reach: BoolProperty(name="Keep within reach", default=True,
                               description="Pull cells beyond the arm's reach back onto it (our avatar)")

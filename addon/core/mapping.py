@@ -16,7 +16,7 @@ ORIGIN_LEFT, ORIGIN_UP = 7, 3
 class AvatarFrame:
     face_centre: tuple     # world (x, y, z) of the avatar's face centre
     face_width: float      # metres
-    depth: float = 0.25    # plane distance in front of the face (towards -Y), metres
+    depth: float = 0.12    # plane distance in front of the face centre (towards -Y), metres
     reach: float = 0.0     # arm reach (0: no clamping)
     shoulders: dict = None  # {"R": (x, y, z), "L": ...} for clamping into reach
 
