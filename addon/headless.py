@@ -138,12 +138,13 @@ def main(argv):
     except bridge.NativeError as e:
         print("headless: " + str(e), file=sys.stderr)
         return 1
-    os.makedirs(args.out, exist_ok=True)
+    out_dir = os.path.abspath(args.out)  # Blender refuses relative paths when saving
+    os.makedirs(out_dir, exist_ok=True)
     addon.register()
     failed = 0
     for video in args.videos:
         try:
-            print(animate_one(video, args, args.out), flush=True)
+            print(animate_one(video, args, out_dir), flush=True)
         except (bridge.NativeError, animate.AnimateError, RuntimeError, OSError, ValueError) as e:
             failed += 1
             print(f"{os.path.basename(video)}: FAILED: {e}", flush=True)

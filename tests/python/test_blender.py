@@ -69,8 +69,10 @@ def test_headless_batch_goes_on_past_a_broken_video(tmp_path):
     bad = tmp_path / "bad.mp4"
     bad.write_text("this is a text file, not a video\n")
     out = tmp_path / "out"
+    # --out relative to the working folder, as a user types it
     r = subprocess.run(["blender", "-b", "--factory-startup", "-P", str(ROOT / "addon" / "headless.py"), "--",
-                        "animate", str(good), str(bad), "--out", str(out)], capture_output=True, text=True, timeout=600)
+                        "animate", str(good), str(bad), "--out", "out"], capture_output=True, text=True, timeout=600,
+                       cwd=tmp_path)
     log = r.stdout + r.stderr
     print(log[-3000:])
     assert r.returncode != 0, "a failed video must fail the batch\n" + log[-3000:]
