@@ -41,17 +41,24 @@ if(SASL_WITH_CUDA)
   include(CheckLanguage)
   check_language(CUDA)
   if(CMAKE_CUDA_COMPILER)
+    # The kernels' architectures (Ampere and Hopper; the backend needs compute capability 8.0).
+    # Set before enable_language(CUDA), which would otherwise pick nvcc's own default (75 for
+    # CUDA 13), and as a normal variable so that it also wins over a value such an earlier
+    # configure left in the cache. Change it with -DSASL_CUDA_ARCHITECTURES="...".
+    set(SASL_CUDA_ARCHITECTURES "80;90" CACHE STRING "CUDA architectures of the CUDA backend")
+    set(CMAKE_CUDA_ARCHITECTURES ${SASL_CUDA_ARCHITECTURES})
     enable_language(CUDA)
     find_package(CUDAToolkit REQUIRED)
     set(SASL_HAVE_CUDA ON)
-    if(NOT DEFINED CMAKE_CUDA_ARCHITECTURES)
-      set(CMAKE_CUDA_ARCHITECTURES 80 90)
-    endif()
   else()
     message(STATUS "nvcc not found: building the CPU backend only")
   endif()
 endif()
-message(STATUS "sasl: CUDA backend ${SASL_HAVE_CUDA}")
+if(SASL_HAVE_CUDA)
+  message(STATUS "sasl: CUDA backend ON (architectures ${CMAKE_CUDA_ARCHITECTURES})")
+else()
+  message(STATUS "sasl: CUDA backend OFF")
+endif()
 
 add_subdirectory(native)
 if(SASL_HAVE_CUDA)

@@ -4,6 +4,7 @@ add_library(sasl_core STATIC
   src/model.cpp
   src/train.cpp
   src/video.cpp
+  src/pipeline.cpp
   src/cpu_backend.cpp
   src/backends.cpp
   src/analysis.cpp

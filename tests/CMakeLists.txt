@@ -32,4 +32,18 @@ target_compile_definitions(sasl_unit_tests PRIVATE
   SASL_SOURCE_DIR="${PROJECT_SOURCE_DIR}"  # for tests that read files of the source tree
   SASL_SHARED_DIR="${SASL_SHARED}"
   SASL_ASTRONAUT_PNG="${SASL_ASTRONAUT_PNG}")
-gtest_discover_tests(sasl_unit_tests)
+
+# CUDA tests: test_cuda_reference.cpp checks the kernels' per-pixel code on the host (every build);
+# test_cuda_equivalence.cpp compares the CUDA backend with the CPU one and skips without a device.
+# The host reference must round like the GPU code: no contraction of multiply-add.
+set_source_files_properties(${CMAKE_CURRENT_SOURCE_DIR}/cpp/test_cuda_reference.cpp PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
+if(SASL_HAVE_CUDA)
+  target_compile_definitions(sasl_unit_tests PRIVATE SASL_HAVE_CUDA=1)
+endif()
+# Test clips may come gzip-compressed (.y4m.gz, see tools/make_cuda_test_data.sh).
+find_package(ZLIB)
+if(ZLIB_FOUND)
+  target_compile_definitions(sasl_unit_tests PRIVATE SASL_HAVE_ZLIB=1)
+  target_link_libraries(sasl_unit_tests PRIVATE ZLIB::ZLIB)
+endif()
+gtest_discover_tests(sasl_unit_tests DISCOVERY_TIMEOUT 60)

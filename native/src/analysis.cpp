@@ -1,5 +1,6 @@
 #include "sasl/analysis.hpp"
 
+#include <algorithm>
 #include <chrono>
 #include <set>
 
@@ -36,18 +37,46 @@ AnalysisResult analyse_video(const std::string& path, const ExtractionParams& pa
   const bool dump_all = options.dump_frames.size() == 1 && options.dump_frames[0] == -1;
   const std::set<int> dump(options.dump_frames.begin(), options.dump_frames.end());
 
-  cv::Mat frame;
-  StageImages stages;
-  for (int index = 0; source->next(frame); ++index) {
-    const bool want_stages = !options.dump_dir.empty() && (dump_all || dump.count(index));
+  auto wants_stages = [&](int index) { return !options.dump_dir.empty() && (dump_all || dump.count(index)); };
+  // Everything after extraction, per frame and in frame order.
+  auto finish_frame = [&](int index, FrameFeatures&& features, const StageImages* stages) {
+    if (stages) write_stage_images(options.dump_dir, index, *stages);
     FramePrediction fp;
-    fp.features = extractor->process(frame, want_stages ? &stages : nullptr);
-    if (want_stages) write_stage_images(options.dump_dir, index, stages);
+    fp.features = std::move(features);
     if (model && fp.features.processed)
       fp.cells = model->predict(feature_vector(fp.features.features), options.with_probabilities);
     if (!options.keep_features) fp.features.features.release();
     result.frames.push_back(std::move(fp));
     if (options.progress && !options.progress(index + 1, expected)) throw Cancelled();
+  };
+
+  const int batch = std::max(1, extractor->batch_size());
+  if (batch == 1) {
+    cv::Mat frame;
+    StageImages stages;
+    for (int index = 0; source->next(frame); ++index) {
+      const bool want_stages = wants_stages(index);
+      finish_frame(index, extractor->process(frame, want_stages ? &stages : nullptr), want_stages ? &stages : nullptr);
+    }
+  } else {
+    // Throughput mode: several frames in flight in the backend; results come back in order and
+    // are the same as frame by frame.
+    std::vector<cv::Mat> frames;
+    std::vector<StageImages> stages;
+    std::vector<StageImages*> wanted;
+    for (int index = 0;;) {
+      frames.clear();
+      cv::Mat frame;
+      while (static_cast<int>(frames.size()) < batch && source->next(frame)) frames.push_back(frame.clone());
+      if (frames.empty()) break;
+      stages.assign(frames.size(), StageImages{});
+      wanted.assign(frames.size(), nullptr);
+      bool any = false;
+      for (size_t i = 0; i < frames.size(); ++i)
+        if (wants_stages(index + static_cast<int>(i))) wanted[i] = &stages[i], any = true;
+      std::vector<FrameFeatures> features = extractor->process_batch(frames, any ? wanted : std::vector<StageImages*>{});
+      for (size_t i = 0; i < frames.size(); ++i, ++index) finish_frame(index, std::move(features[i]), wanted[i]);
+    }
   }
   if (result.frames.empty()) throw Error("video '" + path + "' has no frames");
   result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();

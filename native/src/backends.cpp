@@ -4,6 +4,10 @@
 #include "cpu_backend.hpp"
 #include "sasl/error.hpp"
 
+#ifdef SASL_HAVE_CUDA
+#include "cuda_backend.hpp"  // host-only: no CUDA headers
+#endif
+
 namespace sasl {
 
 #ifdef SASL_HAVE_CUDA
@@ -27,9 +31,9 @@ std::vector<DeviceInfo> cuda_devices() {
 }
 
 std::vector<std::string> available_backends() {
-  // The CUDA extractor is not written yet (its own issue): CUDA devices are listed by
-  // cuda_devices() but no "cuda" backend is offered until it exists.
-  return {"cpu"};
+  std::vector<std::string> names = {"cpu"};
+  if (cuda_built() && !cuda_devices().empty()) names.push_back("cuda");
+  return names;
 }
 
 std::unique_ptr<Backend> make_backend(const std::string& name) {
@@ -37,9 +41,13 @@ std::unique_ptr<Backend> make_backend(const std::string& name) {
   if (name == "cuda") {
     if (!cuda_built()) throw Error("backend 'cuda' is not available: this build has no CUDA support (use --backend cpu)");
     if (cuda_devices().empty()) throw Error("backend 'cuda' is not available: no CUDA device found (use --backend cpu)");
-    throw Error("backend 'cuda' is not available yet: the CUDA extractor is not implemented in this version (use --backend cpu)");
+#ifdef SASL_HAVE_CUDA
+    return make_cuda_backend();
+#endif
   }
-  throw Error("unknown backend '" + name + "' (available: cpu)");
+  std::string available;
+  for (const auto& b : available_backends()) available += (available.empty() ? "" : ", ") + b;
+  throw Error("unknown backend '" + name + "' (available: " + available + ")");
 }
 
 std::vector<float> feature_vector(const cv::Mat& features8u) {

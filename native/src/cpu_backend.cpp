@@ -1,20 +1,19 @@
 // The CPU backend: the thesis's pipeline on OpenCV (design section 2). Stage order and the state
 // carried across frames are the same for every preset; the presets differ only in parameters.
+// The per-frame decisions (faces, gate, nose patch, alignment) are shared with the CUDA backend
+// (pipeline.hpp); this file holds the stage functions and the CPU's image work.
 #include "cpu_backend.hpp"
 
+#include <cfloat>
 #include <cmath>
 #include <deque>
 
 #include <opencv2/imgproc.hpp>
-#include <opencv2/objdetect.hpp>
 #include <opencv2/video/background_segm.hpp>
 
+#include "pipeline.hpp"
 #include "sasl/error.hpp"
 #include "sasl/stages.hpp"
-
-#ifndef SASL_DEFAULT_CASCADE
-#define SASL_DEFAULT_CASCADE "/usr/share/opencv4/haarcascades/haarcascade_frontalface_alt2.xml"
-#endif
 
 namespace sasl {
 
@@ -45,29 +44,65 @@ cv::Mat spread_circularly(const cv::Mat& hist, int spread) {
   return out;
 }
 
+// The saturation/value gate: 255 where a pixel's colour is trusted (skin_sv_gate).
+cv::Mat sv_gate(const cv::Mat& hsv, const ExtractionParams& p) {
+  cv::Mat gate;
+  cv::inRange(hsv, cv::Scalar(0, p.skin_s_min, p.skin_v_min), cv::Scalar(180, 255, p.skin_v_max), gate);
+  return gate;
+}
+
+// The nose patch's hue histogram as skin_mask() back-projects it: normalised to 0..255, spread.
+struct HueHistogram {
+  cv::Mat hist;
+  float hue_range[2];
+  const float* ranges[1];
+};
+
+void hue_histogram(const cv::Mat& patch, const cv::Mat& patch_gate, const ExtractionParams& p, HueHistogram& h) {
+  const int bins = (180 + p.hue_bin_width - 1) / p.hue_bin_width;
+  const int channels[] = {0};
+  const int hist_size[] = {bins};
+  h.hue_range[0] = 0.f;
+  h.hue_range[1] = static_cast<float>(bins * p.hue_bin_width);
+  h.ranges[0] = h.hue_range;
+  cv::calcHist(&patch, 1, channels, patch_gate, h.hist, 1, hist_size, h.ranges);
+  cv::normalize(h.hist, h.hist, 0, 255, cv::NORM_MINMAX);
+  if (p.hue_spread > 0) h.hist = spread_circularly(h.hist, p.hue_spread);
+}
+
 }  // namespace
 
 cv::Mat skin_mask(const cv::Mat& hsv, const cv::Rect& nose, const ExtractionParams& p) {
   cv::Mat gate;
-  if (p.skin_sv_gate)
-    cv::inRange(hsv, cv::Scalar(0, p.skin_s_min, p.skin_v_min), cv::Scalar(180, 255, p.skin_v_max), gate);
+  if (p.skin_sv_gate) gate = sv_gate(hsv, p);
 
-  const int bins = (180 + p.hue_bin_width - 1) / p.hue_bin_width;
   const int channels[] = {0};
-  const int hist_size[] = {bins};
-  const float hue_range[] = {0.f, static_cast<float>(bins * p.hue_bin_width)};
-  const float* ranges[] = {hue_range};
   cv::Mat patch = hsv(nose), patch_gate = gate.empty() ? cv::Mat() : gate(nose);
-  cv::Mat hist;
-  cv::calcHist(&patch, 1, channels, patch_gate, hist, 1, hist_size, ranges);
-  cv::normalize(hist, hist, 0, 255, cv::NORM_MINMAX);
-  if (p.hue_spread > 0) hist = spread_circularly(hist, p.hue_spread);
+  HueHistogram h;
+  hue_histogram(patch, patch_gate, p, h);
 
   cv::Mat back, skin;
-  cv::calcBackProject(&hsv, 1, channels, hist, back, ranges);
+  cv::calcBackProject(&hsv, 1, channels, h.hist, back, h.ranges);
   cv::threshold(back, skin, p.skin_threshold, 255, cv::THRESH_BINARY);
   if (!gate.empty()) cv::bitwise_and(skin, gate, skin);
   return skin;
+}
+
+std::array<uint8_t, 256> skin_hue_table(const cv::Mat& hsv_patch, const ExtractionParams& p) {
+  const cv::Mat patch_gate = p.skin_sv_gate ? sv_gate(hsv_patch, p) : cv::Mat();
+  HueHistogram h;
+  hue_histogram(hsv_patch, patch_gate, p, h);
+  // calcBackProject of a one-channel histogram is a table lookup on the hue byte: run it on every
+  // byte value once, then threshold as skin_mask() does.
+  cv::Mat hues(1, 256, CV_8UC3, cv::Scalar(0, 0, 0));
+  for (int i = 0; i < 256; ++i) hues.at<cv::Vec3b>(0, i)[0] = static_cast<uchar>(i);
+  const int channels[] = {0};
+  cv::Mat back, skin;
+  cv::calcBackProject(&hues, 1, channels, h.hist, back, h.ranges);
+  cv::threshold(back, skin, p.skin_threshold, 255, cv::THRESH_BINARY);
+  std::array<uint8_t, 256> table{};
+  for (int i = 0; i < 256; ++i) table[i] = skin.at<uchar>(0, i);
+  return table;
 }
 
 cv::Mat frame_difference(const cv::Mat& grey, const cv::Mat& reference, int threshold) {
@@ -105,130 +140,86 @@ cv::Mat area_resize(const cv::Mat& img, int width, int height) {
   return out;
 }
 
+bool area_resize_is_block_mean(cv::Size src, int width, int height, int& block_x, int& block_y) {
+  // As cv::resize and cv::hal::resize decide (OpenCV 4.6, imgproc/src/resize.cpp).
+  if (width <= 0 || height <= 0 || src.width <= 0 || src.height <= 0) return false;
+  const double inv_scale_x = static_cast<double>(width) / src.width;
+  const double inv_scale_y = static_cast<double>(height) / src.height;
+  const double scale_x = 1. / inv_scale_x, scale_y = 1. / inv_scale_y;
+  const int iscale_x = cv::saturate_cast<int>(scale_x), iscale_y = cv::saturate_cast<int>(scale_y);
+  const bool is_area_fast = std::abs(scale_x - iscale_x) < DBL_EPSILON && std::abs(scale_y - iscale_y) < DBL_EPSILON;
+  if (!(scale_x >= 1 && scale_y >= 1) || !is_area_fast) return false;
+  if (iscale_x == 2 && iscale_y == 2) return false;
+  if (iscale_x * width != src.width || iscale_y * height != src.height) return false;
+  block_x = iscale_x;
+  block_y = iscale_y;
+  return true;
+}
+
 }  // namespace stages
 
 namespace {
 
 using namespace stages;
-constexpr double kThesisArea = 640.0 * 480.0;
 
-class CpuExtractor final : public Extractor {
+// The CPU backend's image work: OpenCV on the host, frame by frame (results are complete when each
+// call returns). The decisions around it are the shared ones (pipeline.hpp).
+class CpuStages final : public pipeline::FrameStages {
  public:
-  explicit CpuExtractor(const ExtractionParams& p) : p_(p) {
-    const std::string path = p.cascade.empty() ? std::string(SASL_DEFAULT_CASCADE) : p.cascade;
-    if (!cascade_.load(path)) throw Error("cannot load the face cascade '" + path + "'");
+  explicit CpuStages(const ExtractionParams& p) : p_(p) {
     if (p.motion == MotionMethod::Mog2)
       mog2_ = cv::createBackgroundSubtractorMOG2(p.mog2_history, p.mog2_var_threshold, false);
   }
 
-  FrameFeatures process(const cv::Mat& bgr, StageImages* stages) override {
-    if (bgr.empty() || bgr.type() != CV_8UC3) throw Error("frame must be a non-empty 8-bit BGR image");
-    if (frame_size_.area() == 0) frame_size_ = bgr.size();
-    if (bgr.size() != frame_size_) throw Error("frame size changed within the video");
-
-    FrameFeatures out;
-    out.frame = frame_index_++;
+  void begin_frame(const cv::Mat& bgr) override {
+    ++frame_index_;
     cv::cvtColor(bgr, grey_, cv::COLOR_BGR2GRAY);
+    bgr_ = bgr;
+  }
 
-    // Face.
-    cv::Rect face;
-    out.face_found = detect_face(grey_, face);
-    if (out.face_found) {
-      out.face = face;
-      last_face_ = face;
-      if (reference_face_.area() == 0) reference_face_ = face;
-    }
-    if (out.face_found || (p_.face_reuse_last && last_face_.area() > 0)) out.face_used = last_face_;
-    const bool have_face = out.face_used.area() > 0;
+  pipeline::GreyFrame grey() override {
+    pipeline::GreyFrame g;
+    g.host = grey_;
+    g.size = grey_.size();
+    return g;
+  }
 
-    // Motion: always updated, so the background state follows the video whether or not a face exists.
-    cv::Mat motion = motion_mask(bgr);
-    out.motion_pixels = motion.empty() ? 0 : cv::countNonZero(motion);
+  bool motion(int& pixels) override {
+    motion_ = motion_mask(bgr_);
+    bgr_ = cv::Mat();
+    pixels = motion_.empty() ? 0 : cv::countNonZero(motion_);
+    return !motion_.empty();
+  }
 
-    const double length_scale = lengths_scale();
-    const double gate = p_.min_motion_pixels * length_scale * length_scale;
-    out.processed = have_face && !motion.empty() && out.motion_pixels >= gate;
+  cv::Mat motion_image() override { return motion_.empty() ? cv::Mat::zeros(grey_.size(), CV_8U) : motion_; }
 
-    if (stages) {
-      *stages = StageImages{};
-      stages->face = bgr.clone();
-      stages->motion = motion.empty() ? cv::Mat::zeros(bgr.size(), CV_8U) : motion;
-    }
-    if (!have_face || (!out.processed && !stages)) return out;
-
-    cv::Rect nose = nose_patch(out.face_used);
+  void masks(const cv::Mat& bgr, const pipeline::MaskPlan& plan, FrameFeatures& out, StageImages* st) override {
     cv::cvtColor(bgr, hsv_, cv::COLOR_BGR2HSV);
-    const cv::Mat skin = skin_mask(hsv_, nose, p_);
+    const cv::Mat skin = skin_mask(hsv_, plan.nose, p_);
     cv::Mat moving_skin;
-    if (motion.empty()) {
+    if (!plan.have_motion) {
       moving_skin = cv::Mat::zeros(bgr.size(), CV_8U);
-    } else if (p_.motion_fill > 0) {
-      cv::bitwise_and(skin, dilate_mask(motion, odd_side(p_.motion_fill, length_scale)), moving_skin);
+    } else if (plan.fill_side > 0) {
+      cv::bitwise_and(skin, dilate_mask(motion_, plan.fill_side), moving_skin);
     } else {
-      cv::bitwise_and(skin, motion, moving_skin);
+      cv::bitwise_and(skin, motion_, moving_skin);
     }
 
-    cv::Mat cleaned = clean_mask(moving_skin, odd_side(p_.erode_size, length_scale), odd_side(p_.open_size, length_scale),
-                                 odd_side(p_.dilate_size, length_scale));
-    if (p_.align_faces) cleaned = align_to_reference(cleaned, out.face_used);
+    cv::Mat cleaned = clean_mask(moving_skin, plan.erode_side, plan.open_side, plan.dilate_side);
+    if (p_.align_faces) cleaned = shift_image(cleaned, plan.shift.x, plan.shift.y);
     const cv::Mat features = area_resize(cleaned, p_.feature_width, p_.feature_height);
     out.cleaned_pixels = cv::countNonZero(cleaned);
     if (out.processed) out.features = features;
 
-    if (stages) {
-      if (out.face_found) cv::rectangle(stages->face, out.face, {0, 255, 0}, 2);
-      else cv::rectangle(stages->face, out.face_used, {0, 200, 255}, 1);  // reused face
-      cv::rectangle(stages->face, nose, {0, 0, 255}, 1);
-      stages->skin = skin;
-      stages->moving_skin = moving_skin;
-      stages->cleaned = cleaned;
-      stages->features = features;
+    if (st) {
+      st->skin = skin;
+      st->moving_skin = moving_skin;
+      st->cleaned = cleaned;
+      st->features = features;
     }
-    return out;
   }
 
  private:
-  double lengths_scale() const {
-    if (p_.scale_to_face && reference_face_.width > 0) return reference_face_.width / p_.reference_face_width;
-    return std::sqrt(frame_size_.area() / kThesisArea);
-  }
-
-  bool detect_face(const cv::Mat& grey, cv::Rect& face) {
-    const int min_side = std::max(1, static_cast<int>(std::lround(p_.face_min_window * grey.rows)));
-    const cv::Size max_size(static_cast<int>(p_.face_max_window * grey.cols),
-                            static_cast<int>(p_.face_max_window * grey.rows));
-    std::vector<cv::Rect> faces;
-    if (!p_.face_first_only) {
-      cascade_.detectMultiScale(grey, faces, p_.face_scale_step, p_.face_min_neighbors, 0,
-                                {min_side, min_side}, max_size);
-    } else {
-      // Scan windows from the largest down in bands of a few scales (grouping needs neighbours in
-      // scale too) and stop at the first band that holds a face: that face is the biggest.
-      const int max_side = std::min(max_size.width, max_size.height);
-      const double band = std::pow(p_.face_scale_step, 4);
-      for (double hi = max_side; hi >= min_side && faces.empty(); hi /= band / p_.face_scale_step) {
-        const int lo = std::max(min_side, static_cast<int>(hi / band));
-        cascade_.detectMultiScale(grey, faces, p_.face_scale_step, p_.face_min_neighbors, 0, {lo, lo},
-                                  {static_cast<int>(hi) + 1, static_cast<int>(hi) + 1});
-        if (lo == min_side) break;
-      }
-    }
-    if (faces.empty()) return false;
-    face = *std::max_element(faces.begin(), faces.end(),
-                             [](const cv::Rect& a, const cv::Rect& b) { return a.area() < b.area(); });
-    return true;
-  }
-
-  cv::Rect nose_patch(const cv::Rect& face) const {
-    const double side = std::max(2.0, p_.nose_patch_face > 0 ? p_.nose_patch_face * face.width
-                                                             : p_.nose_patch * std::sqrt(frame_size_.area() / kThesisArea));
-    const double cx = face.x + face.width / 2.0;
-    const double cy = face.y + face.height / 2.0 + p_.nose_drop * face.height;
-    cv::Rect r(static_cast<int>(std::lround(cx - side / 2)), static_cast<int>(std::lround(cy - side / 2)),
-               static_cast<int>(std::lround(side)), static_cast<int>(std::lround(side)));
-    return r & cv::Rect({0, 0}, frame_size_);
-  }
-
   cv::Mat motion_mask(const cv::Mat& bgr) {
     cv::Mat motion;
     if (p_.motion == MotionMethod::Mog2) {
@@ -245,18 +236,10 @@ class CpuExtractor final : public Extractor {
     return motion;
   }
 
-  cv::Mat align_to_reference(const cv::Mat& img, const cv::Rect& face) const {
-    return shift_image(img, (reference_face_.x + reference_face_.width / 2) - (face.x + face.width / 2),
-                       (reference_face_.y + reference_face_.height / 2) - (face.y + face.height / 2));
-  }
-
   ExtractionParams p_;
-  cv::CascadeClassifier cascade_;
   cv::Ptr<cv::BackgroundSubtractorMOG2> mog2_;
   std::deque<cv::Mat> previous_;
-  cv::Mat grey_, hsv_;
-  cv::Size frame_size_;
-  cv::Rect last_face_, reference_face_;
+  cv::Mat grey_, hsv_, bgr_, motion_;
   int frame_index_ = 0;
 };
 
@@ -265,7 +248,8 @@ class CpuExtractor final : public Extractor {
 std::string CpuBackend::name() const { return "cpu"; }
 
 std::unique_ptr<Extractor> CpuBackend::make_extractor(const ExtractionParams& params) const {
-  return std::make_unique<CpuExtractor>(params);
+  return std::make_unique<pipeline::PipelineExtractor>(params, pipeline::make_host_face_detector(params),
+                                                       std::make_unique<CpuStages>(params));
 }
 
 }  // namespace sasl

@@ -195,10 +195,44 @@ TEST(FaceDetection, FindsTheAstronaut) {
 TEST(Backends, CpuAlwaysThereUnknownRefused) {
   EXPECT_EQ(make_backend("cpu")->name(), "cpu");
   EXPECT_THROW(make_backend("tpu"), Error);
+  if (cuda_built() && !cuda_devices().empty()) {
+    EXPECT_EQ(make_backend("cuda")->name(), "cuda");
+    return;
+  }
   try {
     make_backend("cuda");
-    FAIL() << "the CUDA backend is not implemented yet";
+    FAIL() << "make_backend(\"cuda\") must refuse without a CUDA build or device";
   } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find("cuda"), std::string::npos);
+  }
+}
+
+// process_batch gives what process() gives frame by frame (the CPU uses the default loop; the
+// CUDA backend's own version is checked in test_cuda_equivalence.cpp).
+TEST(Backends, BatchEqualsFrameByFrame) {
+  const cv::Mat astronaut = cv::imread(SASL_ASTRONAUT_PNG);
+  if (astronaut.empty()) GTEST_SKIP() << "astronaut.png not found (python3-skimage)";
+  std::vector<cv::Mat> frames;
+  for (int i = 0; i < 7; ++i) {
+    cv::Mat f(240, 320, CV_8UC3, cv::Scalar(60, 70, 80));
+    cv::Mat face;
+    cv::resize(astronaut(cv::Rect(150, 30, 200, 200)), face, {90, 90});
+    face.copyTo(f(cv::Rect(115, 10, 90, 90)));
+    cv::circle(f, {60 + 25 * i, 180}, 25, cv::Scalar(90, 130, 200), cv::FILLED);
+    frames.push_back(f);
+  }
+  auto one = make_backend("cpu")->make_extractor(ExtractionParams::for_preset(Preset::Default));
+  auto batch = make_backend("cpu")->make_extractor(ExtractionParams::for_preset(Preset::Default));
+  const auto got = batch->process_batch(frames);
+  ASSERT_EQ(got.size(), frames.size());
+  for (size_t i = 0; i < frames.size(); ++i) {
+    const FrameFeatures want = one->process(frames[i]);
+    EXPECT_EQ(got[i].frame, want.frame);
+    EXPECT_EQ(got[i].face, want.face);
+    EXPECT_EQ(got[i].processed, want.processed);
+    EXPECT_EQ(got[i].motion_pixels, want.motion_pixels);
+    EXPECT_EQ(got[i].cleaned_pixels, want.cleaned_pixels);
+    EXPECT_EQ(got[i].features.empty(), want.features.empty());
+    if (!want.features.empty()) EXPECT_EQ(cv::norm(got[i].features, want.features, cv::NORM_INF), 0);
   }
 }

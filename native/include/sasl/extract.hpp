@@ -1,4 +1,4 @@
-// Per-frame feature extraction results and the backend interface (CPU now, CUDA later) that
+// Per-frame feature extraction results and the backend interface (CPU, CUDA) that
 // produces them. Host code sees only these types; a backend hides how it computes them.
 #pragma once
 #include <memory>
@@ -37,7 +37,20 @@ struct StageImages {
 class Extractor {
  public:
   virtual ~Extractor() = default;
+  // Latency mode: one frame in, its features out.
   virtual FrameFeatures process(const cv::Mat& bgr, StageImages* stages = nullptr) = 0;
+  // Throughput mode: the next frames of the video, in order; the same results as calling process()
+  // on each in turn. stages is empty, or one entry per frame (null where no stage images are wanted).
+  // A backend that gains from having several frames in flight (CUDA) overrides this.
+  virtual std::vector<FrameFeatures> process_batch(const std::vector<cv::Mat>& frames,
+                                                   const std::vector<StageImages*>& stages = {}) {
+    std::vector<FrameFeatures> out;
+    out.reserve(frames.size());
+    for (size_t i = 0; i < frames.size(); ++i) out.push_back(process(frames[i], stages.empty() ? nullptr : stages[i]));
+    return out;
+  }
+  // How many frames process_batch() likes at once; 1 = no gain over process().
+  virtual int batch_size() const { return 1; }
 };
 
 class Backend {

@@ -1,0 +1,229 @@
+#include "pipeline.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+#include <opencv2/imgproc.hpp>
+#include <opencv2/objdetect.hpp>
+
+#include "sasl/error.hpp"
+#include "sasl/stages.hpp"
+
+#ifndef SASL_DEFAULT_CASCADE
+#define SASL_DEFAULT_CASCADE "/usr/share/opencv4/haarcascades/haarcascade_frontalface_alt2.xml"
+#endif
+
+namespace sasl::pipeline {
+
+// ---------------------------------------------------------------------------------------------
+// Face detection
+
+bool find_biggest_face(const ExtractionParams& p, cv::Size frame, const MultiScaleFn& detect_multiscale,
+                       cv::Rect& face) {
+  const int min_side = std::max(1, static_cast<int>(std::lround(p.face_min_window * frame.height)));
+  const cv::Size max_size(static_cast<int>(p.face_max_window * frame.width),
+                          static_cast<int>(p.face_max_window * frame.height));
+  std::vector<cv::Rect> faces;
+  if (!p.face_first_only) {
+    faces = detect_multiscale(p.face_scale_step, p.face_min_neighbors, {min_side, min_side}, max_size);
+  } else {
+    // Scan windows from the largest down in bands of a few scales (grouping needs neighbours in
+    // scale too) and stop at the first band that holds a face: that face is the biggest.
+    const int max_side = std::min(max_size.width, max_size.height);
+    const double band = std::pow(p.face_scale_step, 4);
+    for (double hi = max_side; hi >= min_side && faces.empty(); hi /= band / p.face_scale_step) {
+      const int lo = std::max(min_side, static_cast<int>(hi / band));
+      faces = detect_multiscale(p.face_scale_step, p.face_min_neighbors, {lo, lo},
+                                {static_cast<int>(hi) + 1, static_cast<int>(hi) + 1});
+      if (lo == min_side) break;
+    }
+  }
+  if (faces.empty()) return false;
+  face = *std::max_element(faces.begin(), faces.end(),
+                           [](const cv::Rect& a, const cv::Rect& b) { return a.area() < b.area(); });
+  return true;
+}
+
+namespace {
+
+class HostCascadeDetector final : public FaceDetector {
+ public:
+  explicit HostCascadeDetector(const ExtractionParams& p) : p_(p) {
+    const std::string path = p.cascade.empty() ? std::string(SASL_DEFAULT_CASCADE) : p.cascade;
+    if (!cascade_.load(path)) throw Error("cannot load the face cascade '" + path + "'");
+  }
+  bool detect(const GreyFrame& grey, cv::Rect& face) override {
+    if (grey.host.empty()) throw Error("the host face detector needs the grey frame on the host");
+    return find_biggest_face(p_, grey.host.size(),
+                             [&](double scale, int neighbours, cv::Size min_size, cv::Size max_size) {
+                               std::vector<cv::Rect> faces;
+                               cascade_.detectMultiScale(grey.host, faces, scale, neighbours, 0, min_size, max_size);
+                               return faces;
+                             },
+                             face);
+  }
+
+ private:
+  ExtractionParams p_;
+  cv::CascadeClassifier cascade_;
+};
+
+}  // namespace
+
+std::unique_ptr<FaceDetector> make_host_face_detector(const ExtractionParams& p) {
+  return std::make_unique<HostCascadeDetector>(p);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Per-video logic
+
+void FrameLogic::check(const cv::Mat& bgr) {
+  if (bgr.empty() || bgr.type() != CV_8UC3) throw Error("frame must be a non-empty 8-bit BGR image");
+  if (frame_size_.area() == 0) frame_size_ = bgr.size();
+  if (bgr.size() != frame_size_) throw Error("frame size changed within the video");
+}
+
+FrameFeatures FrameLogic::begin(const cv::Mat& bgr) {
+  check(bgr);
+  FrameFeatures out;
+  out.frame = frame_index_++;
+  return out;
+}
+
+void FrameLogic::record_face(FrameFeatures& out, bool found, const cv::Rect& face) {
+  out.face_found = found;
+  if (found) {
+    out.face = face;
+    last_face_ = face;
+    if (reference_face_.area() == 0) reference_face_ = face;
+  }
+  if (found || (p_.face_reuse_last && last_face_.area() > 0)) out.face_used = last_face_;
+}
+
+double FrameLogic::lengths_scale() const {
+  if (p_.scale_to_face && reference_face_.width > 0) return reference_face_.width / p_.reference_face_width;
+  return std::sqrt(frame_size_.area() / kThesisArea);
+}
+
+void FrameLogic::gate(FrameFeatures& out, bool have_motion) const {
+  const bool have_face = out.face_used.area() > 0;
+  const double length_scale = lengths_scale();
+  const double gate = p_.min_motion_pixels * length_scale * length_scale;
+  out.processed = have_face && have_motion && out.motion_pixels >= gate;
+}
+
+cv::Rect FrameLogic::nose_patch(const cv::Rect& face) const {
+  const double side = std::max(2.0, p_.nose_patch_face > 0 ? p_.nose_patch_face * face.width
+                                                           : p_.nose_patch * std::sqrt(frame_size_.area() / kThesisArea));
+  const double cx = face.x + face.width / 2.0;
+  const double cy = face.y + face.height / 2.0 + p_.nose_drop * face.height;
+  cv::Rect r(static_cast<int>(std::lround(cx - side / 2)), static_cast<int>(std::lround(cy - side / 2)),
+             static_cast<int>(std::lround(side)), static_cast<int>(std::lround(side)));
+  return r & cv::Rect({0, 0}, frame_size_);
+}
+
+MaskPlan FrameLogic::plan(const FrameFeatures& out, bool have_motion) const {
+  const double length_scale = lengths_scale();
+  MaskPlan m;
+  m.nose = nose_patch(out.face_used);
+  m.have_motion = have_motion;
+  m.fill_side = p_.motion_fill > 0 ? stages::odd_side(p_.motion_fill, length_scale) : 0;
+  m.erode_side = stages::odd_side(p_.erode_size, length_scale);
+  m.open_side = stages::odd_side(p_.open_size, length_scale);
+  m.dilate_side = stages::odd_side(p_.dilate_size, length_scale);
+  if (p_.align_faces) {
+    const cv::Rect& f = out.face_used;
+    m.shift = {(reference_face_.x + reference_face_.width / 2) - (f.x + f.width / 2),
+               (reference_face_.y + reference_face_.height / 2) - (f.y + f.height / 2)};
+  }
+  return m;
+}
+
+// ---------------------------------------------------------------------------------------------
+// One frame
+
+void run_frame(FrameLogic& logic, FaceDetector& detector, FrameStages& stages, const cv::Mat& bgr,
+               FrameFeatures& out, StageImages* st) {
+  out = logic.begin(bgr);
+  stages.begin_frame(bgr);
+
+  // Face.
+  cv::Rect face;
+  const bool found = detector.detect(stages.grey(), face);
+  logic.record_face(out, found, face);
+  const bool have_face = out.face_used.area() > 0;
+
+  // Motion: always updated, so the background state follows the video whether or not a face exists.
+  int pixels = 0;
+  const bool have_motion = stages.motion(pixels);
+  out.motion_pixels = have_motion ? pixels : 0;
+  logic.gate(out, have_motion);
+
+  if (st) {
+    *st = StageImages{};
+    st->face = bgr.clone();
+    st->motion = stages.motion_image();
+  }
+  if (!have_face || (!out.processed && !st)) return;
+
+  const MaskPlan plan = logic.plan(out, have_motion);
+  stages.masks(bgr, plan, out, st);
+
+  if (st) {
+    if (out.face_found) cv::rectangle(st->face, out.face, {0, 255, 0}, 2);
+    else cv::rectangle(st->face, out.face_used, {0, 200, 255}, 1);  // reused face
+    cv::rectangle(st->face, plan.nose, {0, 0, 255}, 1);
+  }
+}
+
+PipelineExtractor::PipelineExtractor(const ExtractionParams& p, std::unique_ptr<FaceDetector> detector,
+                                     std::unique_ptr<FrameStages> stages)
+    : logic_(p), detector_(std::move(detector)), stages_(std::move(stages)) {}
+
+namespace {
+
+// After a failure part-way through, work the stages started must not outlive its results.
+template <typename Fn>
+void finishing_on_error(FrameStages& stages, Fn&& fn) {
+  try {
+    fn();
+  } catch (...) {
+    try {
+      stages.finish();
+    } catch (...) {
+    }
+    throw;
+  }
+}
+
+}  // namespace
+
+FrameFeatures PipelineExtractor::process(const cv::Mat& bgr, StageImages* st) {
+  FrameFeatures out;
+  finishing_on_error(*stages_, [&] { run_frame(logic_, *detector_, *stages_, bgr, out, st); });
+  stages_->finish();
+  return out;
+}
+
+std::vector<FrameFeatures> PipelineExtractor::process_batch(const std::vector<cv::Mat>& frames,
+                                                            const std::vector<StageImages*>& stages) {
+  if (!stages.empty() && stages.size() != frames.size())
+    throw Error("process_batch: stage image list and frame list differ in length");
+  std::vector<FrameFeatures> out(frames.size());
+  const size_t capacity = static_cast<size_t>(std::max(1, stages_->batch_capacity()));
+  for (size_t start = 0; start < frames.size(); start += capacity) {
+    const size_t end = std::min(frames.size(), start + capacity);
+    const std::vector<cv::Mat> chunk(frames.begin() + static_cast<std::ptrdiff_t>(start),
+                                     frames.begin() + static_cast<std::ptrdiff_t>(end));
+    for (const cv::Mat& f : chunk) logic_.check(f);  // refuse a bad frame before any work starts
+    finishing_on_error(*stages_, [&] {
+      stages_->prefetch(chunk);
+      for (size_t i = start; i < end; ++i)
+        run_frame(logic_, *detector_, *stages_, frames[i], out[i], stages.empty() ? nullptr : stages[i]);
+    });
+    stages_->finish();
+  }
+  return out;
+}
+
+}  // namespace sasl::pipeline

@@ -1,0 +1,124 @@
+// The per-frame orchestration that every backend shares (design section 2): face selection and
+// reuse, the reference face, the length scale, the motion gate, the nose patch, the alignment
+// shift and the stage images. A backend supplies only the image work (FrameStages) and a face
+// detector (FaceDetector); run_frame() calls them in one fixed order, so the CPU and CUDA backends
+// take the same decisions from the same intermediate results.
+//
+// Internal to the native library and the CUDA backend (cuda/ includes it); not installed.
+#pragma once
+#include <functional>
+#include <memory>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "sasl/extract.hpp"
+#include "sasl/params.hpp"
+
+namespace sasl::pipeline {
+
+constexpr double kThesisArea = 640.0 * 480.0;
+
+// A grey frame as a face detector gets it: on the host (always filled by the current backends) and,
+// where the backend keeps it there, on the device too, so that a GPU detector can skip the copy.
+struct GreyFrame {
+  cv::Mat host;                              // CV_8UC1; may be empty where a backend has only the device copy
+  const unsigned char* device = nullptr;     // row-major, device_step bytes per row; null on the CPU backend
+  size_t device_step = 0;
+  cv::Size size;
+  void* ready_event = nullptr;               // cudaEvent_t after which the device copy is valid (null: already valid)
+};
+
+// Viola-Jones with the preset's search (all faces from max to min window and the biggest kept, or
+// bands of window sizes from the largest down, stopping at the first band with a face).
+class FaceDetector {
+ public:
+  virtual ~FaceDetector() = default;
+  virtual bool detect(const GreyFrame& grey, cv::Rect& face) = 0;
+};
+
+// The search strategy on top of a detectMultiScale-like call (scale step, min neighbours, min and
+// max window), shared by the host cascade and a GPU cascade.
+using MultiScaleFn = std::function<std::vector<cv::Rect>(double scale_factor, int min_neighbors, cv::Size min_size,
+                                                         cv::Size max_size)>;
+bool find_biggest_face(const ExtractionParams& p, cv::Size frame, const MultiScaleFn& detect_multiscale,
+                       cv::Rect& face);
+
+// OpenCV's cv::CascadeClassifier on the host grey image (p.cascade, or the default cascade).
+std::unique_ptr<FaceDetector> make_host_face_detector(const ExtractionParams& p);
+
+// What the mask stages of one frame need, decided by FrameLogic.
+struct MaskPlan {
+  cv::Rect nose;             // nose patch (inside the frame)
+  bool have_motion = false;  // false: moving skin is empty (no background model yet)
+  int fill_side = 0;         // dilate motion by this side before AND with skin; 0 = off
+  int erode_side = 0, open_side = 0, dilate_side = 0;  // 0 = skip the step
+  cv::Point shift;           // alignment translation (0, 0 when align_faces is off)
+};
+
+// Per-video state and decisions; no image work.
+class FrameLogic {
+ public:
+  explicit FrameLogic(const ExtractionParams& p) : p_(p) {}
+  const ExtractionParams& params() const { return p_; }
+  cv::Size frame_size() const { return frame_size_; }
+
+  // Throws sasl::Error for a frame that is not 8-bit BGR or changes size within the video.
+  void check(const cv::Mat& bgr);
+  FrameFeatures begin(const cv::Mat& bgr);             // check() and number the frame
+  void record_face(FrameFeatures& out, bool found, const cv::Rect& face);
+  void gate(FrameFeatures& out, bool have_motion) const;  // out.motion_pixels must be set: sets out.processed
+  MaskPlan plan(const FrameFeatures& out, bool have_motion) const;
+  double lengths_scale() const;
+  cv::Rect nose_patch(const cv::Rect& face) const;
+
+ private:
+  ExtractionParams p_;
+  cv::Size frame_size_;
+  cv::Rect last_face_, reference_face_;
+  int frame_index_ = 0;
+};
+
+// The image work of a backend, per frame in this order: begin_frame, grey, motion, then, when the
+// frame has a face and is processed or its stage images are wanted, masks. A backend may finish
+// the mask work later (asynchronously): finish() completes everything started so far, and the
+// FrameFeatures given to masks() must stay alive until then.
+class FrameStages {
+ public:
+  virtual ~FrameStages() = default;
+  // Throughput mode: the frames that will come next (in order, already checked), so a backend can
+  // start on them early. begin_frame() is still called for each.
+  virtual void prefetch(const std::vector<cv::Mat>& /*frames*/) {}
+  virtual int batch_capacity() const { return 1; }
+  virtual void begin_frame(const cv::Mat& bgr) = 0;
+  virtual GreyFrame grey() = 0;
+  // Updates the background model with the frame. false: no motion mask yet (pixels left 0).
+  virtual bool motion(int& pixels) = 0;
+  virtual cv::Mat motion_image() = 0;  // the binary motion mask (zeros when there is none); stage images only
+  // Skin, moving skin, morphology, alignment, area resize. Sets out.cleaned_pixels, and out.features
+  // when out.processed; with st, also st->skin, moving_skin, cleaned, features.
+  virtual void masks(const cv::Mat& bgr, const MaskPlan& plan, FrameFeatures& out, StageImages* st) = 0;
+  virtual void finish() {}
+};
+
+// One frame through the shared logic (the CPU backend's process()).
+void run_frame(FrameLogic& logic, FaceDetector& detector, FrameStages& stages, const cv::Mat& bgr,
+               FrameFeatures& out, StageImages* st);
+
+// An Extractor made of the shared logic, a face detector and a backend's stages.
+class PipelineExtractor final : public Extractor {
+ public:
+  PipelineExtractor(const ExtractionParams& p, std::unique_ptr<FaceDetector> detector,
+                    std::unique_ptr<FrameStages> stages);
+  FrameFeatures process(const cv::Mat& bgr, StageImages* st) override;
+  std::vector<FrameFeatures> process_batch(const std::vector<cv::Mat>& frames,
+                                           const std::vector<StageImages*>& stages) override;
+  int batch_size() const override { return stages_->batch_capacity(); }
+
+ private:
+  FrameLogic logic_;
+  std::unique_ptr<FaceDetector> detector_;
+  std::unique_ptr<FrameStages> stages_;
+};
+
+}  // namespace sasl::pipeline

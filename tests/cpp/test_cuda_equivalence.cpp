@@ -1,0 +1,592 @@
+// The CUDA backend against the CPU backend (the reference), frame by frame: every stage mask
+// (StageImages), the counts, the 40x30 features, the face boxes and the processed flags, for every
+// preset, on the real clips and on generated ones, in latency mode (process) and throughput mode
+// (process_batch), with and without CUDA graphs. Each clip/preset prints one summary line:
+//
+//   [cuda-vs-cpu] CLIP PRESET RUN: N frames, faces equal a/N, processed equal b/N, ...
+//
+// Where /usr/share/opencv4 is missing, the face cascade is taken from the clips' folder too.
+//
+// Without a CUDA device (or in a build without CUDA) the GPU tests skip; CudaBackend.* checks the
+// backend is refused with a clear message then.
+//
+// Clips: tests/data/generated/{real,procedural}_*.y4m[.gz] (tools/make_cuda_test_data.sh writes
+// them; the GPU machine has no videoio, so the real .mp4 clips travel as .y4m), looked for under
+// $SASL_CUDA_CLIPS, ./tests/data/generated and the source tree; SASL_SHARED_DIR/real/*.mp4 where
+// OpenCV can read them and no .y4m of the same clip was found; and synthetic clips made here from
+// the astronaut photograph (SASL_ASTRONAUT_PNG, or tests/data/generated/astronaut.png).
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <random>
+#include <set>
+#include <string>
+#include <vector>
+
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "sasl/error.hpp"
+#include "sasl/extract.hpp"
+#include "sasl/params.hpp"
+#include "sasl/stages.hpp"
+#include "sasl/video.hpp"
+
+#ifdef SASL_HAVE_CUDA
+#include "cuda_backend.hpp"
+#endif
+#ifdef SASL_HAVE_ZLIB
+#include <zlib.h>
+#endif
+
+using namespace sasl;
+namespace fs = std::filesystem;
+
+namespace {
+
+bool gpu_available() { return cuda_built() && !cuda_devices().empty(); }
+
+#define SKIP_WITHOUT_GPU() \
+  if (!gpu_available()) GTEST_SKIP() << "no CUDA device (or a build without CUDA): CUDA tests skipped"
+
+// ---------------------------------------------------------------------------------------------
+// Clips
+
+struct Clip {
+  std::string name;
+  std::vector<cv::Mat> frames;
+};
+
+bool ends_with(const std::string& s, const std::string& suffix) {
+  return s.size() >= suffix.size() && s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
+}
+
+std::vector<fs::path> data_dirs() {
+  std::vector<fs::path> dirs;
+  if (const char* env = std::getenv("SASL_CUDA_CLIPS")) dirs.emplace_back(env);
+  dirs.emplace_back("tests/data/generated");
+  dirs.emplace_back(std::string(SASL_SOURCE_DIR) + "/tests/data/generated");
+  std::vector<fs::path> out;
+  std::set<std::string> seen;
+  for (const auto& d : dirs) {
+    std::error_code ec;
+    if (!fs::is_directory(d, ec)) continue;
+    const std::string key = fs::weakly_canonical(d, ec).string();
+    if (seen.insert(key).second) out.push_back(d);
+  }
+  return out;
+}
+
+std::vector<cv::Mat> read_frames(const std::string& path) {
+  std::vector<cv::Mat> frames;
+  auto src = open_video(path);
+  cv::Mat f;
+  while (src->next(f)) frames.push_back(f.clone());
+  return frames;
+}
+
+// .y4m.gz: inflated to a temporary .y4m first (the reader wants a plain file).
+std::vector<cv::Mat> read_clip(const fs::path& path) {
+  const std::string p = path.string();
+  if (!ends_with(p, ".gz")) return read_frames(p);
+#ifdef SASL_HAVE_ZLIB
+  const fs::path tmp = fs::temp_directory_path() /
+                       ("sasl_cuda_" + std::to_string(getpid()) + "_" + path.stem().string());  // stem keeps ".y4m"
+  gzFile in = gzopen(p.c_str(), "rb");
+  if (!in) throw Error("cannot open '" + p + "'");
+  {
+    std::ofstream out(tmp, std::ios::binary);
+    std::vector<char> buf(1 << 20);
+    int n;
+    while ((n = gzread(in, buf.data(), static_cast<unsigned>(buf.size()))) > 0) out.write(buf.data(), n);
+    gzclose(in);
+    if (n < 0) throw Error("corrupt '" + p + "'");
+  }
+  try {
+    auto frames = read_frames(tmp.string());
+    fs::remove(tmp);
+    return frames;
+  } catch (...) {
+    fs::remove(tmp);
+    throw;
+  }
+#else
+  throw Error("'" + p + "' is gzip-compressed and this build has no zlib");
+#endif
+}
+
+std::string clip_name(const fs::path& p) {
+  std::string n = p.filename().string();
+  for (const char* ext : {".gz", ".y4m", ".mp4"})
+    if (ends_with(n, ext)) n = n.substr(0, n.size() - std::string(ext).size());
+  return n;
+}
+
+// Files under the data folders whose names start with prefix ("real_", "procedural_").
+std::vector<fs::path> generated_files(const std::string& prefix) {
+  std::vector<fs::path> out;
+  std::set<std::string> names;
+  for (const auto& d : data_dirs()) {
+    std::vector<fs::path> here;
+    for (const auto& e : fs::directory_iterator(d)) {
+      const std::string n = e.path().filename().string();
+      if (n.rfind(prefix, 0) == 0 && (ends_with(n, ".y4m") || ends_with(n, ".y4m.gz"))) here.push_back(e.path());
+    }
+    std::sort(here.begin(), here.end());
+    for (const auto& p : here)
+      if (names.insert(clip_name(p)).second) out.push_back(p);
+  }
+  return out;
+}
+
+// The default cascade where Debian installs it, else a copy beside the clips (the GPU machine has
+// no opencv-data): tools/make_cuda_test_data.sh copies it there.
+std::string cascade_file() {
+  const char* installed = "/usr/share/opencv4/haarcascades/haarcascade_frontalface_alt2.xml";
+  std::error_code ec;
+  if (fs::exists(installed, ec)) return "";  // the build's default
+  for (const auto& d : data_dirs())
+    if (fs::exists(d / "haarcascade_frontalface_alt2.xml", ec)) return (d / "haarcascade_frontalface_alt2.xml").string();
+  return "";
+}
+
+ExtractionParams with_cascade(ExtractionParams p) {
+  if (p.cascade.empty()) p.cascade = cascade_file();
+  return p;
+}
+
+cv::Mat astronaut() {
+  cv::Mat img = cv::imread(SASL_ASTRONAUT_PNG);
+  for (const auto& d : data_dirs()) {
+    if (!img.empty()) break;
+    img = cv::imread((d / "astronaut.png").string());
+  }
+  return img;
+}
+
+// A synthetic signer: textured wall, dark torso, the astronaut's face, two skin-coloured hands
+// (the face's nose colour) moving fast enough for the motion gate, a little sensor noise.
+Clip synthetic_clip(const cv::Mat& face_photo, cv::Size size, int frames, unsigned seed) {
+  Clip c;
+  c.name = "synthetic_" + std::to_string(size.width) + "x" + std::to_string(size.height);
+  std::mt19937 rng(seed);
+  cv::Mat wall(size, CV_8UC3);
+  cv::randu(wall, cv::Scalar(120, 130, 140), cv::Scalar(170, 175, 185));
+  cv::GaussianBlur(wall, wall, {0, 0}, 2.0);
+  const int side = static_cast<int>(0.3 * size.height);
+  cv::Mat face;
+  cv::resize(face_photo(cv::Rect(150, 30, 200, 200)), face, {side, side}, 0, 0, cv::INTER_AREA);
+  const cv::Rect face_box(size.width / 2 - side / 2, static_cast<int>(0.08 * size.height), side, side);
+  const cv::Scalar skin = cv::mean(face(cv::Rect(side * 2 / 5, side / 2, side / 5, side / 6)));
+  for (int f = 0; f < frames; ++f) {
+    cv::Mat img = wall.clone();
+    cv::rectangle(img, cv::Rect(size.width / 4, face_box.y + side, size.width / 2, size.height), {40, 35, 30},
+                  cv::FILLED);
+    face.copyTo(img(face_box));
+    const double t = f + 0.3 * seed;
+    for (int hand = 0; hand < 2; ++hand) {
+      const double sx = hand ? 0.72 : 0.28;
+      const cv::Point centre(static_cast<int>(size.width * (sx + 0.12 * std::sin(t * 0.9 + hand))),
+                             static_cast<int>(size.height * (0.7 + 0.15 * std::cos(t * 0.7 + 2 * hand))));
+      cv::ellipse(img, centre, {size.height / 12, size.height / 9}, 20.0 * hand, 0, 360, skin, cv::FILLED);
+      cv::line(img, centre, {hand ? size.width * 3 / 4 : size.width / 4, face_box.y + side + size.height / 10}, skin,
+               std::max(2, size.height / 24));
+    }
+    cv::Mat noise(size, CV_16SC3);
+    cv::randn(noise, 0, 2);
+    cv::Mat out;
+    img.convertTo(out, CV_16SC3);
+    out += noise;
+    out.convertTo(img, CV_8UC3);
+    c.frames.push_back(img);
+  }
+  (void)rng;
+  return c;
+}
+
+// ---------------------------------------------------------------------------------------------
+// Comparison
+
+const char* const kMaskNames[] = {"skin", "motion", "moving_skin", "cleaned", "features"};
+
+struct Tally {
+  int frames = 0, faces = 0, processed = 0, motion_px = 0, cleaned_px = 0, feature_presence = 0;
+  int max_feature_diff = 0;
+  int stage_frames = 0;
+  long long mask_px[5] = {};
+  int first_bad_frame = -1;
+
+  void bad(int frame) {
+    if (first_bad_frame < 0) first_bad_frame = frame;
+  }
+  void add(const FrameFeatures& ref, const FrameFeatures& got) {
+    ++frames;
+    const bool face = ref.face_found == got.face_found && ref.face == got.face && ref.face_used == got.face_used;
+    faces += face;
+    processed += ref.processed == got.processed;
+    motion_px += ref.motion_pixels == got.motion_pixels;
+    cleaned_px += ref.cleaned_pixels == got.cleaned_pixels;
+    if (ref.features.empty() != got.features.empty()) {
+      ++feature_presence;
+      bad(ref.frame);
+    } else if (!ref.features.empty()) {
+      const int d = static_cast<int>(cv::norm(ref.features, got.features, cv::NORM_INF));
+      max_feature_diff = std::max(max_feature_diff, d);
+    }
+    if (!face || ref.processed != got.processed || ref.motion_pixels != got.motion_pixels ||
+        ref.cleaned_pixels != got.cleaned_pixels)
+      bad(ref.frame);
+  }
+  static long long mismatch(const cv::Mat& a, const cv::Mat& b) {
+    if (a.empty() && b.empty()) return 0;
+    if (a.empty() != b.empty() || a.size() != b.size() || a.type() != b.type())
+      return static_cast<long long>(std::max(a.total(), b.total()));
+    cv::Mat d;
+    cv::compare(a, b, d, cv::CMP_NE);
+    return cv::countNonZero(d.reshape(1));
+  }
+  void add_stages(int frame, const StageImages& ref, const StageImages& got) {
+    ++stage_frames;
+    const cv::Mat* r[] = {&ref.skin, &ref.motion, &ref.moving_skin, &ref.cleaned, &ref.features};
+    const cv::Mat* g[] = {&got.skin, &got.motion, &got.moving_skin, &got.cleaned, &got.features};
+    for (int i = 0; i < 5; ++i) {
+      const long long m = mismatch(*r[i], *g[i]);
+      mask_px[i] += m;
+      if (m) bad(frame);
+    }
+  }
+  void report(const std::string& clip, const std::string& preset, const std::string& run) const {
+    std::printf("[cuda-vs-cpu] %s %s %s: %d frames, faces equal %d/%d, processed equal %d/%d, motion px equal %d/%d, "
+                "cleaned px equal %d/%d, features present/absent differ %d, max feature diff %d",
+                clip.c_str(), preset.c_str(), run.c_str(), frames, faces, frames, processed, frames, motion_px, frames,
+                cleaned_px, frames, feature_presence, max_feature_diff);
+    if (stage_frames) {
+      std::printf(", mask mismatches on %d stage frames:", stage_frames);
+      for (int i = 0; i < 5; ++i) std::printf(" %s %lld", kMaskNames[i], mask_px[i]);
+    }
+    if (first_bad_frame >= 0) std::printf(", first differing frame %d", first_bad_frame);
+    std::printf("\n");
+    std::fflush(stdout);
+  }
+  void expect_ok(const std::string& what) const {
+    EXPECT_GE(faces, static_cast<int>(std::ceil(0.99 * frames))) << what;
+    EXPECT_EQ(processed, frames) << what;
+    EXPECT_EQ(motion_px, frames) << what;
+    EXPECT_EQ(cleaned_px, frames) << what;
+    EXPECT_EQ(feature_presence, 0) << what;
+    EXPECT_LE(max_feature_diff, 1) << what;
+    for (int i = 0; i < 5; ++i) EXPECT_EQ(mask_px[i], 0) << what << ": " << kMaskNames[i] << " mask";
+  }
+};
+
+#ifdef SASL_HAVE_CUDA
+
+bool g_gpu_faces = false;  // the GPU cascade instead of the host one (CudaEquivalence.GpuFaceDetector)
+
+std::unique_ptr<Extractor> cuda_extractor(const ExtractionParams& p, bool graphs, int slots) {
+  CudaOptions o;
+  o.use_graphs = graphs;
+  o.slots = slots;
+  o.gpu_faces = g_gpu_faces;
+  return make_cuda_backend(o)->make_extractor(p);
+}
+
+// One clip, one parameter set: the CPU once, the CUDA backend in several modes beside it.
+//   latency+stages   process(frame, &stages) on every frame (graphs): every mask compared
+//   batch8           process_batch, 8 frames in flight, graphs, no stage images
+//   batch3-nograph   process_batch, 3 in flight, launches without graphs, stage images on every 5th frame
+//   latency          process(frame) without stage images (graphs); only with `all_modes`
+void compare_clip(const Clip& clip, const ExtractionParams& params, const std::string& label, bool all_modes) {
+  const ExtractionParams p = with_cascade(params);
+  auto cpu = make_backend("cpu")->make_extractor(p);
+  auto latency_stages = cuda_extractor(p, true, 8);
+  auto batch8 = cuda_extractor(p, true, 8);
+  auto batch3 = cuda_extractor(p, false, 3);
+  std::unique_ptr<Extractor> latency = all_modes ? cuda_extractor(p, true, 1) : nullptr;
+
+  Tally t_stages, t_batch8, t_batch3, t_latency;
+  std::vector<FrameFeatures> reference;
+  std::map<int, StageImages> reference_stages;  // frames whose stages batch3 also asks for
+  std::vector<cv::Mat> pending8, pending3;
+  double cpu_s = 0, batch8_s = 0;
+  using clock = std::chrono::steady_clock;
+
+  auto run_batch8 = [&] {
+    if (pending8.empty()) return;
+    const auto t0 = clock::now();
+    const auto got = batch8->process_batch(pending8);
+    batch8_s += std::chrono::duration<double>(clock::now() - t0).count();
+    const size_t first = reference.size() - pending8.size();
+    for (size_t i = 0; i < got.size(); ++i) t_batch8.add(reference[first + i], got[i]);
+    pending8.clear();
+  };
+  auto run_batch3 = [&] {
+    if (pending3.empty()) return;
+    const size_t first = reference.size() - pending3.size();
+    std::vector<StageImages> st(pending3.size());
+    std::vector<StageImages*> want(pending3.size(), nullptr);
+    for (size_t i = 0; i < pending3.size(); ++i)
+      if ((first + i) % 5 == 0) want[i] = &st[i];
+    const auto got = batch3->process_batch(pending3, want);
+    for (size_t i = 0; i < got.size(); ++i) {
+      t_batch3.add(reference[first + i], got[i]);
+      if (want[i]) {
+        t_batch3.add_stages(static_cast<int>(first + i), reference_stages.at(static_cast<int>(first + i)), st[i]);
+        reference_stages.erase(static_cast<int>(first + i));
+      }
+    }
+    pending3.clear();
+  };
+
+  for (size_t i = 0; i < clip.frames.size(); ++i) {
+    const cv::Mat& frame = clip.frames[i];
+    StageImages st_cpu, st_gpu;
+    auto t0 = clock::now();
+    const FrameFeatures ref = cpu->process(frame, &st_cpu);
+    cpu_s += std::chrono::duration<double>(clock::now() - t0).count();
+    reference.push_back(ref);
+    if (i % 5 == 0) reference_stages[static_cast<int>(i)] = st_cpu;
+
+    const FrameFeatures got = latency_stages->process(frame, &st_gpu);
+    t_stages.add(ref, got);
+    t_stages.add_stages(static_cast<int>(i), st_cpu, st_gpu);
+    if (latency) t_latency.add(ref, latency->process(frame));
+
+    pending8.push_back(frame);
+    if (pending8.size() == 8) run_batch8();
+    pending3.push_back(frame);
+    if (pending3.size() == 3) run_batch3();
+  }
+  run_batch8();
+  run_batch3();
+
+  const std::string& preset = label;
+  const std::string preset_run = g_gpu_faces ? preset + " gpu-faces" : preset;
+  t_stages.report(clip.name, preset_run, "latency+stages");
+  t_batch8.report(clip.name, preset_run, "batch8");
+  t_batch3.report(clip.name, preset_run, "batch3-nograph");
+  if (latency) t_latency.report(clip.name, preset_run, "latency");
+  std::printf("[cuda-vs-cpu] %s %s timing: CPU %.2f s (with stage images), CUDA batch8 %.2f s (both include host face detection)\n",
+              clip.name.c_str(), preset.c_str(), cpu_s, batch8_s);
+  const std::string what = clip.name + " " + preset;
+  if (g_gpu_faces) {
+    // Another detector: the bar is the face boxes on >= 99% of frames; a differing box
+    // changes that frame's masks, so the rest is reported, not required.
+    for (const Tally* t : {&t_stages, &t_batch8, &t_batch3})
+      EXPECT_GE(t->faces, static_cast<int>(std::ceil(0.99 * t->frames))) << what;
+    return;
+  }
+  t_stages.expect_ok(what + " latency+stages");
+  t_batch8.expect_ok(what + " batch8");
+  t_batch3.expect_ok(what + " batch3-nograph");
+  if (latency) t_latency.expect_ok(what + " latency");
+  EXPECT_EQ(t_stages.frames, static_cast<int>(clip.frames.size()));
+  EXPECT_EQ(t_batch8.frames, static_cast<int>(clip.frames.size()));
+  EXPECT_EQ(t_batch3.frames, static_cast<int>(clip.frames.size()));
+}
+
+void compare_presets(const Clip& clip, bool all_modes) {
+  for (const Preset preset : {Preset::Orig, Preset::Mod, Preset::Default})
+    compare_clip(clip, ExtractionParams::for_preset(preset), preset_name(preset), all_modes);
+}
+
+#endif  // SASL_HAVE_CUDA
+
+}  // namespace
+
+// ---------------------------------------------------------------------------------------------
+
+TEST(CudaBackend, OfferedOnlyWithADeviceElseAClearError) {
+  const auto names = available_backends();
+  const bool listed = std::find(names.begin(), names.end(), "cuda") != names.end();
+  if (!gpu_available()) {
+    EXPECT_FALSE(listed);
+    try {
+      make_backend("cuda");
+      FAIL() << "make_backend(\"cuda\") should refuse without a device";
+    } catch (const Error& e) {
+      const std::string m = e.what();
+      EXPECT_NE(m.find("cuda"), std::string::npos) << m;
+      EXPECT_NE(m.find("--backend cpu"), std::string::npos) << m;
+    }
+    return;
+  }
+  EXPECT_TRUE(listed);
+  EXPECT_EQ(make_backend("cuda")->name(), "cuda");
+  const auto devices = cuda_devices();
+  for (const auto& d : devices)
+    std::printf("[cuda] device %d: %s, %.1f GiB, compute %d.%d\n", d.index, d.name.c_str(), d.memory_bytes / 1073741824.0,
+                d.compute_major, d.compute_minor);
+}
+
+#ifdef SASL_HAVE_CUDA
+
+TEST(CudaKernels, ColourConversionMatchesOpenCvOnEveryColour) {
+  SKIP_WITHOUT_GPU();
+  cv::Mat img(4096, 4096, CV_8UC3);
+  for (int y = 0; y < 4096; ++y)
+    for (int x = 0; x < 4096; ++x) {
+      const int c = y * 4096 + x;
+      img.at<cv::Vec3b>(y, x) = cv::Vec3b(c & 255, (c >> 8) & 255, c >> 16);
+    }
+  cv::Mat grey, hsv, want_grey, want_hsv;
+  cuda_kernels::colour(img, grey, hsv);
+  cv::cvtColor(img, want_grey, cv::COLOR_BGR2GRAY);
+  cv::cvtColor(img, want_hsv, cv::COLOR_BGR2HSV);
+  EXPECT_EQ(cv::countNonZero(grey != want_grey), 0);
+  cv::Mat d;
+  cv::compare(hsv.reshape(1), want_hsv.reshape(1), d, cv::CMP_NE);
+  EXPECT_EQ(cv::countNonZero(d), 0);
+}
+
+TEST(CudaKernels, MorphologyMatchesOpenCv) {
+  SKIP_WITHOUT_GPU();
+  std::mt19937 rng(3);
+  for (int trial = 0; trial < 40; ++trial) {
+    const cv::Size size(1 + static_cast<int>(rng() % 700), 1 + static_cast<int>(rng() % 500));
+    const int e = 1 + 2 * static_cast<int>(rng() % 25), d = 1 + 2 * static_cast<int>(rng() % 25);
+    cv::Mat m(size, CV_8U);
+    cv::randu(m, 0, 256);
+    if (trial % 2) cv::threshold(m, m, 60, 255, cv::THRESH_BINARY);
+    const cv::Mat got = cuda_kernels::erode_dilate(m, e, d);
+    cv::Mat want;
+    cv::erode(m, want, cv::getStructuringElement(cv::MORPH_RECT, {e, e}));
+    cv::dilate(want, want, cv::getStructuringElement(cv::MORPH_RECT, {d, d}));
+    ASSERT_EQ(cv::countNonZero(got != want), 0) << size << " erode " << e << " dilate " << d;
+  }
+  // Tall frames and big elements (the column pass's shared memory).
+  cv::Mat tall(1080, 1920, CV_8U);
+  cv::randu(tall, 0, 256);
+  cv::threshold(tall, tall, 40, 255, cv::THRESH_BINARY);
+  const cv::Mat got = cuda_kernels::erode_dilate(tall, 61, 41);
+  cv::Mat want;
+  cv::erode(tall, want, cv::getStructuringElement(cv::MORPH_RECT, {61, 61}));
+  cv::dilate(want, want, cv::getStructuringElement(cv::MORPH_RECT, {41, 41}));
+  EXPECT_EQ(cv::countNonZero(got != want), 0);
+}
+
+TEST(CudaKernels, AreaResizeMatchesOpenCv) {
+  SKIP_WITHOUT_GPU();
+  for (const cv::Size src : {cv::Size(640, 480), cv::Size(320, 240), cv::Size(640, 360), cv::Size(1280, 720),
+                             cv::Size(360, 270)}) {
+    cv::Mat img(src, CV_8U);
+    cv::randu(img, 0, 256);
+    EXPECT_EQ(cv::countNonZero(cuda_kernels::area_resize(img, 40, 30) != stages::area_resize(img, 40, 30)), 0) << src;
+  }
+}
+
+TEST(CudaEquivalence, RealClipsEveryPreset) {
+  SKIP_WITHOUT_GPU();
+  std::vector<fs::path> files = generated_files("real_");
+  std::set<std::string> have;
+  for (const auto& f : files) have.insert(clip_name(f).substr(5));  // "real_" + stem
+  const fs::path shared = fs::path(SASL_SHARED_DIR) / "real";
+  std::error_code ec;
+  if (fs::is_directory(shared, ec)) {
+    std::vector<fs::path> mp4;
+    for (const auto& e : fs::directory_iterator(shared))
+      if (e.path().extension() == ".mp4" && !have.count(e.path().stem().string())) mp4.push_back(e.path());
+    std::sort(mp4.begin(), mp4.end());
+    files.insert(files.end(), mp4.begin(), mp4.end());
+  }
+  int clips = 0;
+  for (const auto& f : files) {
+    Clip clip;
+    clip.name = clip_name(f);
+    try {
+      clip.frames = read_clip(f);
+    } catch (const Error& e) {
+      std::printf("[cuda-vs-cpu] %s: not readable here (%s): skipped\n", f.string().c_str(), e.what());
+      continue;
+    }
+    if (clip.frames.empty()) continue;
+    ++clips;
+    compare_presets(clip, false);
+  }
+  if (clips == 0)
+    GTEST_SKIP() << "no real clip readable: run tools/make_cuda_test_data.sh and carry tests/data/generated, or set "
+                    "SASL_CUDA_CLIPS";
+}
+
+TEST(CudaEquivalence, GeneratedClipsEveryPreset) {
+  SKIP_WITHOUT_GPU();
+  int clips = 0;
+  for (const auto& f : generated_files("procedural_")) {
+    Clip clip;
+    clip.name = clip_name(f);
+    clip.frames = read_clip(f);
+    if (clip.frames.empty()) continue;
+    ++clips;
+    compare_presets(clip, false);
+  }
+  const cv::Mat photo = astronaut();
+  if (!photo.empty()) {
+    // 640x480: 16x16 block means. 360x270: 9x9, width not a multiple of the column tile.
+    // 336x252: not an integer ratio, so the features are resized on the host.
+    for (const cv::Size size : {cv::Size(640, 480), cv::Size(360, 270), cv::Size(336, 252)}) {
+      compare_presets(synthetic_clip(photo, size, 36, 1), true);
+      ++clips;
+    }
+  } else {
+    std::printf("[cuda-vs-cpu] astronaut.png not found: synthetic clips skipped\n");
+  }
+  if (clips == 0) GTEST_SKIP() << "no generated clip: run tools/make_cuda_test_data.sh";
+}
+
+// Switches the code paths the presets leave alone: no motion dilation, no alignment, a longer
+// frame-difference span, a short Gaussian-mixture history, other morphology sides, a skin gate in mod.
+TEST(CudaEquivalence, ParameterVariants) {
+  SKIP_WITHOUT_GPU();
+  const cv::Mat photo = astronaut();
+  if (photo.empty()) GTEST_SKIP() << "astronaut.png not found";
+  const Clip clip = synthetic_clip(photo, {400, 300}, 30, 2);
+  struct Variant {
+    const char* name;
+    Preset base;
+    std::map<std::string, std::string> set;
+  };
+  const Variant variants[] = {
+      {"default-nofill-noalign", Preset::Default, {{"motion_fill", "0"}, {"align_faces", "false"}}},
+      {"default-span4-spread3", Preset::Default, {{"diff_span", "4"}, {"hue_spread", "3"}, {"erode_size", "0"}}},
+      {"mod-gate-threshold10", Preset::Mod, {{"skin_sv_gate", "true"}, {"diff_threshold", "10"}, {"open_size", "0"}}},
+      {"orig-history20-var30", Preset::Orig, {{"mog2_history", "20"}, {"mog2_var_threshold", "30"}}},
+      {"default-big-elements", Preset::Default, {{"erode_size", "25"}, {"open_size", "31"}, {"dilate_size", "41"},
+                                                 {"min_motion_pixels", "0"}}},
+  };
+  for (const auto& v : variants) {
+    ExtractionParams p = ExtractionParams::for_preset(v.base);
+    for (const auto& kv : v.set) set_param(p, kv.first, kv.second);
+    compare_clip(clip, p, v.name, true);
+  }
+}
+
+#ifdef SASL_CUDA_GPU_FACES
+// The GPU Viola-Jones detector (CudaOptions::gpu_faces) in the whole pipeline, on the real and
+// procedural clips: the faces it finds must be the host cascade's on at least 99% of frames.
+TEST(CudaEquivalence, GpuFaceDetector) {
+  SKIP_WITHOUT_GPU();
+  std::vector<fs::path> files = generated_files("real_");
+  const auto procedural = generated_files("procedural_");
+  files.insert(files.end(), procedural.begin(), procedural.end());
+  if (files.empty()) GTEST_SKIP() << "no clips: run tools/make_cuda_test_data.sh";
+  g_gpu_faces = true;
+  for (const auto& f : files) {
+    Clip clip;
+    clip.name = clip_name(f);
+    clip.frames = read_clip(f);
+    for (const Preset preset : {Preset::Orig, Preset::Mod})  // all faces vs the first (biggest) face
+      compare_clip(clip, ExtractionParams::for_preset(preset), preset_name(preset), false);
+  }
+  g_gpu_faces = false;
+}
+#endif
+
+#endif  // SASL_HAVE_CUDA

@@ -1,0 +1,21 @@
+#!/usr/bin/env bash
+# Builds the two stand-in libraries into DIR (default .carry/lib) for the GPU machine and copies
+# there the real shared libraries the binaries need besides them (OpenCV core, imgproc, video,
+# objdetect and their closure, libsvm, gtest), leaving out what every Linux has (glibc, libstdc++).
+# Usage: tools/gpu_stubs/build.sh [DIR] [BINARY...]   (binaries default: build/bin/sasl build/bin/sasl_unit_tests)
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+dir=${1:-.carry/lib}; shift || true
+bins=("$@"); [ ${#bins[@]} -gt 0 ] || bins=(build/bin/sasl build/bin/sasl_unit_tests)
+mkdir -p "$dir"
+flags=$(pkg-config --cflags opencv4)
+g++ -std=c++17 -O2 -shared -fPIC $flags -Wl,-soname,libopencv_videoio.so.406 -o "$dir/libopencv_videoio.so.406" tools/gpu_stubs/videoio_stub.cpp -lopencv_core
+g++ -std=c++17 -O2 -shared -fPIC $flags -Wl,-soname,libopencv_imgcodecs.so.406 -o "$dir/libopencv_imgcodecs.so.406" tools/gpu_stubs/imgcodecs_stub.cpp -lopencv_core
+skip='^(linux-vdso|libc\.so|libm\.so|libpthread|libdl\.so|librt\.so|ld-linux|libstdc\+\+|libgcc_s|libopencv_videoio|libopencv_imgcodecs)'
+for b in "${bins[@]}"; do
+  LD_LIBRARY_PATH=$dir ldd "$b" | awk '/=>/ {print $1, $3}' | while read -r name path; do
+    [[ $name =~ $skip ]] && continue
+    [ -e "$dir/$name" ] || cp -L "$path" "$dir/$name"
+  done
+done
+du -sh "$dir"

@@ -1,0 +1,91 @@
+#!/bin/bash
+# Runs the CUDA backend's checks with binaries built elsewhere (it builds nothing): for the GPU
+# machine, where the build folder, tests/data/generated (tools/make_cuda_test_data.sh) and a folder
+# of the OpenCV/libsvm shared libraries are carried and LD_LIBRARY_PATH points at the latter.
+#
+#   LD_LIBRARY_PATH=$PWD/.carry/lib tools/run_cuda_tests.sh [BUILD_DIR] [--sanitize] [--gpu-faces]
+#
+# 1. `sasl info` (backends, devices);
+# 2. the GoogleTest CUDA tests (CudaBackend, CudaKernels, CudaReference, CudaEquivalence,
+#    Backends), whose [cuda-vs-cpu] lines are the per clip / preset / mode summary;
+# 3. `sasl extract` with --backend cpu and --backend cuda on the real clips (.y4m), every preset,
+#    and cmp of the two .saslfeat files (they must be byte-identical);
+# 4. with --sanitize: compute-sanitizer memcheck, racecheck and initcheck on the kernel tests and
+#    a short end-to-end test (a few minutes);
+# with --gpu-faces, also CudaEquivalence.GpuFaceDetector: the whole pipeline with the GPU cascade
+# (cuda/face_detect.cu, CudaOptions::gpu_faces) against the CPU.
+# Logs go to $OUT (or /tmp/sasl_cuda_tests). Exit status: 0 when everything passed.
+set -uo pipefail
+cd "$(dirname "$0")/.."
+build=build
+sanitize=0
+gpu_faces=0
+for a in "$@"; do
+  case "$a" in
+    --sanitize) sanitize=1 ;;
+    --gpu-faces) gpu_faces=1 ;;
+    *) build=$a ;;
+  esac
+done
+bin=$build/bin
+data=tests/data/generated
+logs=${OUT:-/tmp/sasl_cuda_tests}
+mkdir -p "$logs"
+status=0
+cascade=()
+[ -f /usr/share/opencv4/haarcascades/haarcascade_frontalface_alt2.xml ] || cascade=(--set "cascade=$data/haarcascade_frontalface_alt2.xml")
+
+echo "== sasl info"
+"$bin/sasl" info || status=1
+
+echo "== GoogleTest (log: $logs/gtest.log)"
+filter='CudaBackend.*:CudaKernels.*:CudaReference.*:CudaEquivalence.*:Backends.*'
+[ "$gpu_faces" = 1 ] || filter="$filter:-CudaEquivalence.GpuFaceDetector"
+"$bin/sasl_unit_tests" --gtest_filter="$filter" > "$logs/gtest.log" 2>&1 || status=1
+grep -E '^\[(cuda|cuda-vs-cpu|mog2 port)\]' "$logs/gtest.log"
+grep -E '^\[  (PASSED|FAILED|SKIPPED) |Failure' "$logs/gtest.log"
+
+echo "== sasl extract, cpu against cuda"
+if ! "$bin/sasl" info | grep -q '^backends:.*cuda'; then
+  echo "no usable CUDA device: skipped"
+  status=1
+fi
+tmp=$(mktemp -d)
+for gz in "$data"/real_*.y4m.gz; do
+  [ "$status" = 0 ] || break
+  [ -e "$gz" ] || { echo "no $data/real_*.y4m.gz (tools/make_cuda_test_data.sh)"; status=1; break; }
+  clip=$(basename "$gz" .y4m.gz)
+  gunzip -c "$gz" > "$tmp/$clip.y4m"
+  for preset in default mod orig; do
+    rm -f "$tmp/cpu.saslfeat" "$tmp/cuda.saslfeat"
+    "$bin/sasl" extract "$tmp/$clip.y4m" --preset $preset "${cascade[@]}" --out "$tmp/cpu.saslfeat" --quiet || status=1
+    "$bin/sasl" extract "$tmp/$clip.y4m" --preset $preset "${cascade[@]}" --backend cuda --out "$tmp/cuda.saslfeat" \
+        > "$logs/extract_${clip}_$preset.txt" 2>&1 || { status=1; cat "$logs/extract_${clip}_$preset.txt"; }
+    if cmp -s "$tmp/cpu.saslfeat" "$tmp/cuda.saslfeat"; then
+      echo "$clip $preset: .saslfeat identical ($(sed -n 3p "$logs/extract_${clip}_$preset.txt" | sed 's/^ *//'))"
+    else
+      echo "$clip $preset: .saslfeat DIFFER"
+      status=1
+    fi
+  done
+  rm -f "$tmp/$clip.y4m"
+done
+rm -rf "$tmp"
+
+if [ "$sanitize" = 1 ]; then
+  sanitizer=${CUDA_HOME:-/usr/local/cuda}/bin/compute-sanitizer
+  command -v "$sanitizer" > /dev/null || sanitizer=$(command -v compute-sanitizer || true)
+  if [ -z "$sanitizer" ]; then
+    echo "== compute-sanitizer not found: skipped"
+  else
+    for tool in memcheck racecheck initcheck; do
+      echo "== compute-sanitizer --tool $tool (log: $logs/sanitizer_$tool.log)"
+      "$sanitizer" --tool $tool --error-exitcode 97 "$bin/sasl_unit_tests" \
+          --gtest_filter='CudaKernels.MorphologyMatchesOpenCv:CudaKernels.AreaResizeMatchesOpenCv:CudaEquivalence.ParameterVariants' \
+          > "$logs/sanitizer_$tool.log" 2>&1 || status=1
+      tail -n 3 "$logs/sanitizer_$tool.log"
+    done
+  fi
+fi
+echo "== done: status $status"
+exit $status
