@@ -1,0 +1,181 @@
+"""The synthetic signer corpus generator (corpus/): one very short clip rendered in Blender, checked for
+files, labels and a face the Viola-Jones cascade finds; plus the subjects table and the sign
+trajectories, which need no Blender."""
+import csv
+import json
+import math
+import os
+import random
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+from conftest import ROOT
+
+CORPUS = ROOT / "corpus"
+RENDER = CORPUS / "render_sign.py"
+CASCADE = "/usr/share/opencv4/haarcascades/haarcascade_frontalface_alt2.xml"
+sys.path.insert(0, str(CORPUS))
+
+SUBJECT, SIGN, SEED = "s05", "Wide", 7
+FRAMES, WIDTH, HEIGHT = 20, 320, 240
+
+
+def render(out, *extra):
+    if not shutil.which("blender"):
+        pytest.fail("blender not installed (the README's test command installs it)")
+    cmd = ["blender", "-b", "--factory-startup", "--python-exit-code", "1", "-P", str(RENDER), "--", *map(str, extra)]
+    if out is not None:
+        cmd += ["--out", str(out)]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+
+
+@pytest.fixture(scope="module")
+def clip(tmp_path_factory):
+    out = tmp_path_factory.mktemp("corpus")
+    r = render(out, "--subject", SUBJECT, "--sign", SIGN, "--seed", SEED, "--frames", FRAMES, "--width", WIDTH,
+               "--height", HEIGHT, "--fps", 15)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    stem = out / f"{SUBJECT}_{SIGN}_{SEED}"
+    return out, stem
+
+
+def labels(stem):
+    with open(f"{stem}.csv") as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_files_exist_and_nothing_temporary_is_left(clip):
+    out, stem = clip
+    for ext in (".mp4", ".csv", ".json"):
+        assert os.path.getsize(f"{stem}{ext}") > 0
+    assert sorted(p.name for p in out.iterdir()) == sorted(f"{stem.name}{e}" for e in (".csv", ".json", ".mp4"))
+    meta = json.loads(open(f"{stem}.json").read())
+    assert (meta["subject"], meta["sign"], meta["seed"], meta["fps"]) == (SUBJECT, SIGN, SEED, 15)
+    assert (meta["width"], meta["height"], meta["frames"]) == (WIDTH, HEIGHT, FRAMES)
+    assert meta["split"] == "train"
+
+
+def test_one_label_row_per_frame_and_per_decoded_frame(clip):
+    cv2 = pytest.importorskip("cv2")
+    _, stem = clip
+    rows = labels(stem)
+    assert list(rows[0].keys()) == ["frame", "right_x", "right_y", "left_x", "left_y", "face_x", "face_y", "face_w",
+                                    "face_h"]
+    assert [int(r["frame"]) for r in rows] == list(range(FRAMES))
+    cap = cv2.VideoCapture(f"{stem}.mp4")
+    n = 0
+    while True:
+        ok, frame = cap.read()
+        if not ok:
+            break
+        assert frame.shape[:2] == (HEIGHT, WIDTH)
+        n += 1
+    assert n == FRAMES
+
+
+def test_labels_are_inside_the_frame(clip):
+    _, stem = clip
+    for r in labels(stem):
+        for side in ("right", "left"):
+            assert 0 <= float(r[side + "_x"]) < WIDTH and 0 <= float(r[side + "_y"]) < HEIGHT, r
+        x, y, w, h = (float(r[k]) for k in ("face_x", "face_y", "face_w", "face_h"))
+        assert 0 <= x and 0 <= y and x + w <= WIDTH and y + h <= HEIGHT and w > 20 and h > 20, r
+
+
+def test_the_face_is_found_in_most_frames_where_the_label_says(clip):
+    cv2 = pytest.importorskip("cv2")
+    if not os.path.exists(CASCADE):
+        pytest.skip(f"{CASCADE} missing")
+    _, stem = clip
+    rows = labels(stem)
+    det = cv2.CascadeClassifier(CASCADE)
+    cap = cv2.VideoCapture(f"{stem}.mp4")
+    found = near = 0
+    for r in rows:
+        ok, frame = cap.read()
+        assert ok
+        faces = det.detectMultiScale(cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY), 1.1, 3, minSize=(20, 20))
+        if len(faces):
+            found += 1
+            x, y, w, h = max(faces, key=lambda b: b[2] * b[3])
+            lx, ly, lw, lh = (float(r[k]) for k in ("face_x", "face_y", "face_w", "face_h"))
+            # the detection's centre lies inside the labelled box and the sizes agree within 30 %
+            near += (lx <= x + w / 2 <= lx + lw and ly <= y + h / 2 <= ly + lh and 0.7 < w / lw < 1.3)
+    assert found >= 0.9 * FRAMES, f"face found in {found} of {FRAMES} frames"
+    assert near >= 0.9 * found
+
+
+def test_the_signers_right_wrist_is_on_the_images_left(clip):
+    _, stem = clip
+    rows = labels(stem)
+    right_left = sum(float(r["right_x"]) < WIDTH / 2 for r in rows)
+    left_left = sum(float(r["left_x"]) < WIDTH / 2 for r in rows)
+    assert right_left > left_left
+    # Wide raises both hands away from the sides: somewhere in the clip they are far apart
+    assert max(float(r["left_x"]) - float(r["right_x"]) for r in rows) > 0.4 * WIDTH
+
+
+def test_bad_arguments_give_one_line_and_exit_1(tmp_path):
+    r = render(tmp_path / "x", "--subject", "nobody", "--sign", "Wide", "--seed", 1)
+    assert r.returncode == 1
+    lines = [ln for ln in r.stderr.splitlines() if ln.startswith("render_sign:")]
+    assert len(lines) == 1 and "unknown subject" in lines[0], r.stderr
+    assert "Traceback" not in r.stderr + r.stdout
+    assert not (tmp_path / "x").exists()
+
+
+# ---------------------------------------------------------------------------------------------
+# no Blender needed
+
+def test_subjects_hold_out_light_and_dark_skin():
+    import subjects
+    assert len(subjects.SUBJECTS) >= 8
+    held = subjects.held_out()
+    assert len(held) >= 2 and set(held) | set(subjects.subject_ids("train")) == set(subjects.SUBJECTS)
+
+    def lightness(rgb):
+        return 0.2126 * rgb[0] + 0.7152 * rgb[1] + 0.0722 * rgb[2]
+
+    tones = sorted(lightness(d["skin"]) for d in subjects.SUBJECTS.values())
+    held_tones = [lightness(subjects.get(s)["skin"]) for s in held]
+    assert max(held_tones) > tones[len(tones) // 2] > min(held_tones)   # one lighter, one darker than the median
+    train_tones = [lightness(subjects.get(s)["skin"]) for s in subjects.subject_ids("train")]
+    assert min(train_tones) < 70 and max(train_tones) > 200              # training spans very dark to very light
+    for d in subjects.SUBJECTS.values():
+        for shirt, sleeve, trousers in d["outfits"]:
+            assert shirt in subjects.COLOURS and trousers in subjects.COLOURS and sleeve in subjects.SLEEVES
+
+
+def test_every_sign_stays_reachable_away_from_the_face_and_inside_the_grid():
+    import signs
+    assert len(signs.SIGNS) == 14
+    for sign in signs.ALL:
+        for seed in range(20):
+            perf = signs.perform(sign, random.Random(f"{sign}{seed}"), {"speed": 1.1, "amplitude": 1.12})
+            frames = signs.natural_frames(perf, 15, random.Random(seed))
+            assert signs.MIN_FRAMES_15 <= frames <= signs.MAX_FRAMES_15
+            perf.fit(frames / 15.0, random.Random(seed))
+            for i in range(frames):
+                right, left = perf.at(i / 15.0)
+                for p, sx in ((right, -1.0), (left, 1.0)):
+                    shoulder = (sx * -signs.SHOULDER_R[0], signs.SHOULDER_R[1], signs.SHOULDER_R[2])
+                    assert math.dist(p, shoulder) < signs.REACH + 0.45, (sign, seed, i, p)
+                    assert -3.9 < p[0] < 3.9 and -5.0 < p[2] < 1.6, (sign, seed, i, p)
+                    assert not (abs(p[0]) < 0.7 and p[2] > -0.9 and p[1] < -0.3), (sign, seed, i, p)  # not over the face
+
+
+def test_one_handed_signs_move_the_right_hand_and_left_moves_the_left():
+    import signs
+
+    def travel(perf, k):
+        pts = [perf.at(t / 30.0)[k] for t in range(int(perf.duration * 30))]
+        return sum(math.dist(a, b) for a, b in zip(pts, pts[1:]))
+
+    for sign in ("Away", "Bye", "Light", "Right", "We", "Why"):
+        perf = signs.perform(sign, random.Random(1))
+        assert travel(perf, 0) > 2.0 * travel(perf, 1), sign
+    perf = signs.perform("Left", random.Random(1))
+    assert travel(perf, 1) > 2.0 * travel(perf, 0)
