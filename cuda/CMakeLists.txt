@@ -13,6 +13,11 @@ foreach(optional face_detect.cu cascade_xml.cpp svm_gpu.cu)
     target_sources(sasl_cuda PRIVATE ${optional})
   endif()
 endforeach()
+# The GPU SVM as the backend's classifier (Backend::make_classifier).
+if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/svm_gpu.cu)
+  target_sources(sasl_cuda PRIVATE cuda_classifier.cpp)
+  target_compile_definitions(sasl_cuda PUBLIC SASL_CUDA_GPU_SVM=1)
+endif()
 # The GPU face detector behind the backend's FaceDetector interface (CudaOptions::gpu_faces).
 if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/face_detect.cu AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/cascade_xml.cpp)
   target_sources(sasl_cuda PRIVATE gpu_face_detector.cpp)

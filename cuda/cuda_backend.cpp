@@ -38,6 +38,9 @@
 #ifdef SASL_CUDA_GPU_FACES
 #include "gpu_face_detector.hpp"
 #endif
+#ifdef SASL_CUDA_GPU_SVM
+#include "cuda_classifier.hpp"
+#endif
 #include "sasl/error.hpp"
 #include "sasl/stages.hpp"
 
@@ -597,6 +600,14 @@ class CudaBackend final : public Backend {
   std::unique_ptr<Extractor> make_extractor(const ExtractionParams& params) const override {
     return std::make_unique<pipeline::PipelineExtractor>(params, face_detector(params),
                                                          std::make_unique<CudaStages>(params, o_));
+  }
+  // Both wrist SVMs on the GPU (svm_gpu.hpp), where this build has them.
+  std::unique_ptr<Classifier> make_classifier(const WristModel& model) const override {
+#ifdef SASL_CUDA_GPU_SVM
+    return cuda::make_gpu_classifier(model, o_.device);
+#else
+    return make_cpu_classifier(model);
+#endif
   }
 
  private:

@@ -9,6 +9,7 @@ add_library(sasl_core STATIC
   src/backends.cpp
   src/analysis.cpp
   src/io.cpp
+  src/bench.cpp
 )
 target_include_directories(sasl_core PUBLIC include ${LIBSVM_INCLUDE_DIR})
 target_link_libraries(sasl_core PUBLIC ${OpenCV_LIBS} ${LIBSVM_LIBRARY} Threads::Threads)

@@ -7,7 +7,8 @@
 #
 # 1. `sasl info` (backends, devices);
 # 2. the GoogleTest CUDA tests (CudaBackend, CudaKernels, CudaReference, CudaEquivalence,
-#    Backends), whose [cuda-vs-cpu] lines are the per clip / preset / mode summary;
+#    Backends, CudaClassifier), whose [cuda-vs-cpu] lines are the per clip / preset / mode summary
+#    and [cuda-classifier] lines the GPU SVM's share of the CPU's cells;
 # 3. `sasl extract` with --backend cpu and --backend cuda on the real clips (.y4m), every preset,
 #    and cmp of the two .saslfeat files (they must be byte-identical);
 # 4. with --sanitize: compute-sanitizer memcheck, racecheck and initcheck on the kernel tests and
@@ -39,10 +40,10 @@ echo "== sasl info"
 "$bin/sasl" info || status=1
 
 echo "== GoogleTest (log: $logs/gtest.log)"
-filter='CudaBackend.*:CudaKernels.*:CudaReference.*:CudaEquivalence.*:Backends.*'
+filter='CudaBackend.*:CudaKernels.*:CudaReference.*:CudaEquivalence.*:Backends.*:Classifier.*:CudaClassifier.*'
 [ "$gpu_faces" = 1 ] || filter="$filter:-CudaEquivalence.GpuFaceDetector"
 "$bin/sasl_unit_tests" --gtest_filter="$filter" > "$logs/gtest.log" 2>&1 || status=1
-grep -E '^\[(cuda|cuda-vs-cpu|mog2 port)\]' "$logs/gtest.log"
+grep -E '^\[(cuda|cuda-vs-cpu|cuda-classifier|mog2 port)\]' "$logs/gtest.log"
 grep -E '^\[  (PASSED|FAILED|SKIPPED) |Failure' "$logs/gtest.log"
 
 echo "== sasl extract, cpu against cuda"

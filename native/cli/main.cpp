@@ -17,6 +17,7 @@
 #include <opencv2/core/utils/logger.hpp>
 
 #include "sasl/analysis.hpp"
+#include "sasl/bench.hpp"
 #include "sasl/error.hpp"
 #include "sasl/extract.hpp"
 #include "sasl/model.hpp"
@@ -40,7 +41,9 @@ commands:
                                  train both wrist SVMs; --grid-search for C and gamma
   predict VIDEO --model MODEL --out PRED.csv
                                  predict the wrist cells of every frame
-  bench VIDEO...                 end-to-end frames per second (mean, minimum instantaneous)
+  bench VIDEO...                 per-stage frames per second (thesis Table 5.3), end-to-end mean and
+                                 minimum instantaneous frames per second and latency per video
+                                 (Table 6.6), SVM prediction against libsvm's own path; --json FILE
   params [--preset P]            list every extraction parameter with its value, unit and help
   info                           version, backends and CUDA devices
 
@@ -50,6 +53,17 @@ common options:
   --backend cpu|cuda             compute backend (default cpu)
   --preload                      read every frame into memory first (the thesis's timing mode)
   --quiet                        no summary or progress
+
+bench options:
+  --preset P[,P...]              presets to compare (orig,mod: the thesis's columns); default the
+                                 model's settings, or default
+  --preload | --stream           frames decoded into memory first, decoding timed on its own (default),
+                                 or streamed from the file with decoding in end to end
+  --repeat N                     runs per video and preset, figures are medians (default 3)
+  --batch N                      frames per extraction call at most (0: the backend's; 1: frame by frame)
+  --model M                      time the SVM stage too and compare with libsvm's svm_predict
+  --no-baselines                 skip the SVM path comparison
+  --json FILE                    also write every figure as JSON (temporary file, then rename)
 
 train options:
   --C X --gamma X                SVM parameters (default 512, 0.000122: the thesis's)
@@ -76,7 +90,8 @@ struct Args {
   }
 };
 
-const std::vector<std::string> kFlags = {"--preload", "--quiet", "--verbose", "--grid-search", "--no-probability", "--help"};
+const std::vector<std::string> kFlags = {"--preload", "--stream", "--quiet", "--verbose", "--grid-search", "--no-probability",
+                                         "--no-baselines", "--help"};
 
 Args parse_args(int argc, char** argv) {
   Args a;
@@ -323,27 +338,57 @@ int cmd_predict(const Args& a) {
 }
 
 int cmd_bench(const Args& a) {
-  check_options(a, {"--preset", "--set", "--backend", "--preload", "--quiet", "--model"});
+  check_options(a, {"--preset", "--set", "--backend", "--preload", "--stream", "--quiet", "--model", "--json", "--repeat",
+                    "--batch", "--no-baselines"});
   if (a.positional.empty()) throw UsageError("sasl bench needs at least one VIDEO");
+  if (a.has("--preload") && a.has("--stream")) throw UsageError("sasl bench: --preload and --stream exclude each other");
+  BenchOptions o;
+  o.backend = a.get("--backend", "cpu");
+  o.preload = !a.has("--stream");
+  if (a.has("--repeat")) {
+    const double n = parse_double("--repeat", a.get("--repeat"));
+    if (n < 1 || n > 1000 || n != std::floor(n)) throw UsageError("--repeat needs a whole number from 1 to 1000");
+    o.repeat = static_cast<int>(n);
+  }
+  if (a.has("--batch")) {
+    const double n = parse_double("--batch", a.get("--batch"));
+    if (n < 0 || n > 64 || n != std::floor(n)) throw UsageError("--batch needs a whole number from 0 (the backend's) to 64");
+    o.max_batch = static_cast<int>(n);
+  }
+  o.baselines = !a.has("--no-baselines");
+  const bool quiet = a.has("--quiet");
+  if (!quiet && isatty(STDERR_FILENO)) o.log = [](const std::string& line) { std::fprintf(stderr, "\r%-60s", line.c_str()); };
+
   std::unique_ptr<WristModel> model;
   if (a.has("--model")) model = std::make_unique<WristModel>(WristModel::load(a.get("--model")));
-  const ExtractionParams p = extraction_params(a, model ? model->extraction : ExtractionParams::for_preset(Preset::Default));
-  std::printf("%-40s %8s %8s %12s %12s\n", "video", "frames", "seconds", "mean fps", "min inst fps");
-  for (const auto& video : a.positional) {
-    AnalysisOptions o;
-    o.backend = a.get("--backend", "cpu");
-    o.preload = a.has("--preload");
-    auto last = std::chrono::steady_clock::now();
-    double worst = 0;
-    o.progress = [&](int, int) {
-      const auto now = std::chrono::steady_clock::now();
-      worst = std::max(worst, std::chrono::duration<double>(now - last).count());
-      last = now;
-      return true;
-    };
-    const AnalysisResult r = analyse_video(video, p, model.get(), o);
-    std::printf("%-40s %8zu %8.3f %12.1f %12.1f\n", video.c_str(), r.frames.size(), r.seconds,
-                r.frames.size() / std::max(r.seconds, 1e-9), worst > 0 ? 1.0 / worst : 0.0);
+  // Presets: a comma-separated list (--preset orig,mod gives the thesis's two columns), each with
+  // the --set overrides; without --preset, the model's settings (or the default preset).
+  std::vector<std::pair<std::string, ExtractionParams>> presets;
+  const ExtractionParams base = model ? model->extraction : ExtractionParams::for_preset(Preset::Default);
+  std::vector<std::string> names;
+  if (a.has("--preset")) {
+    std::stringstream ss(a.get("--preset"));
+    std::string name;
+    while (std::getline(ss, name, ',')) names.push_back(name);
+    if (names.empty()) throw UsageError("--preset needs a name (default, mod, orig) or a comma-separated list");
+  }
+  Args single = a;
+  for (size_t i = 0; i < std::max<size_t>(names.size(), 1); ++i) {
+    single.options.erase("--preset");
+    if (!names.empty()) single.options.emplace("--preset", names[i]);
+    const ExtractionParams p = extraction_params(single, base);
+    std::string label = preset_name(p.preset);
+    ExtractionParams preset = ExtractionParams::for_preset(p.preset);
+    preset.cascade = p.cascade;  // where the cascade file lies changes no figure
+    if (!describe_differences(preset, p).empty()) label += "*";  // preset with changes (--set, or the model's settings)
+    presets.emplace_back(label, p);
+  }
+  const BenchReport report = run_bench(a.positional, presets, model.get(), a.get("--model"), o);
+  if (o.log) std::fprintf(stderr, "\r%-60s\r", "");
+  if (!quiet) std::fputs(format_bench(report).c_str(), stdout);
+  if (a.has("--json")) {
+    write_bench_json(a.get("--json"), report);
+    if (!quiet) std::printf("wrote %s\n", a.get("--json").c_str());
   }
   return 0;
 }

@@ -50,6 +50,8 @@ std::unique_ptr<Backend> make_backend(const std::string& name) {
   throw Error("unknown backend '" + name + "' (available: " + available + ")");
 }
 
+std::unique_ptr<Classifier> Backend::make_classifier(const WristModel& model) const { return make_cpu_classifier(model); }
+
 std::vector<float> feature_vector(const cv::Mat& features8u) {
   std::vector<float> v;
   v.reserve(features8u.total());

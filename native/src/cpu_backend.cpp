@@ -194,21 +194,33 @@ class CpuStages final : public pipeline::FrameStages {
   cv::Mat motion_image() override { return motion_.empty() ? cv::Mat::zeros(grey_.size(), CV_8U) : motion_; }
 
   void masks(const cv::Mat& bgr, const pipeline::MaskPlan& plan, FrameFeatures& out, StageImages* st) override {
-    cv::cvtColor(bgr, hsv_, cv::COLOR_BGR2HSV);
-    const cv::Mat skin = skin_mask(hsv_, plan.nose, p_);
-    cv::Mat moving_skin;
-    if (!plan.have_motion) {
-      moving_skin = cv::Mat::zeros(bgr.size(), CV_8U);
-    } else if (plan.fill_side > 0) {
-      cv::bitwise_and(skin, dilate_mask(motion_, plan.fill_side), moving_skin);
-    } else {
-      cv::bitwise_and(skin, motion_, moving_skin);
+    StageTimes* t = times();
+    cv::Mat skin, moving_skin;
+    {
+      StageTimer timer(stage_slot(t, &StageTimes::skin_ns));
+      cv::cvtColor(bgr, hsv_, cv::COLOR_BGR2HSV);
+      skin = skin_mask(hsv_, plan.nose, p_);
+      if (!plan.have_motion) {
+        moving_skin = cv::Mat::zeros(bgr.size(), CV_8U);
+      } else if (plan.fill_side > 0) {
+        cv::bitwise_and(skin, dilate_mask(motion_, plan.fill_side), moving_skin);
+      } else {
+        cv::bitwise_and(skin, motion_, moving_skin);
+      }
     }
 
-    cv::Mat cleaned = clean_mask(moving_skin, plan.erode_side, plan.open_side, plan.dilate_side);
-    if (p_.align_faces) cleaned = shift_image(cleaned, plan.shift.x, plan.shift.y);
-    const cv::Mat features = area_resize(cleaned, p_.feature_width, p_.feature_height);
-    out.cleaned_pixels = cv::countNonZero(cleaned);
+    cv::Mat cleaned;
+    {
+      StageTimer timer(stage_slot(t, &StageTimes::morphology_ns));
+      cleaned = clean_mask(moving_skin, plan.erode_side, plan.open_side, plan.dilate_side);
+    }
+    cv::Mat features;
+    {
+      StageTimer timer(stage_slot(t, &StageTimes::align_resize_ns));
+      if (p_.align_faces) cleaned = shift_image(cleaned, plan.shift.x, plan.shift.y);
+      features = area_resize(cleaned, p_.feature_width, p_.feature_height);
+      out.cleaned_pixels = cv::countNonZero(cleaned);
+    }
     if (out.processed) out.features = features;
 
     if (st) {

@@ -594,3 +594,40 @@ WristPrediction WristModel::predict(const std::vector<float>& features, bool wit
 }
 
 }  // namespace sasl
+
+// ---------------------------------------------------------------------------------------------
+// The host classifier
+
+namespace sasl {
+
+namespace {
+
+class CpuClassifier final : public Classifier {
+ public:
+  explicit CpuClassifier(const WristModel& model) : model_(model) {}
+  std::string name() const override { return "libsvm (CPU)"; }
+  std::vector<WristPrediction> predict(const float* features, int n, bool with_probabilities) override {
+    if (n < 0 || (n > 0 && !features)) throw Error("predict: no features");
+    const size_t dim = static_cast<size_t>(model_.feature_size());
+    std::vector<WristPrediction> out;
+    out.reserve(static_cast<size_t>(n));
+    std::vector<float> row(dim);
+    for (int r = 0; r < n; ++r) {
+      const float* f = features + static_cast<size_t>(r) * dim;
+      row.assign(f, f + dim);
+      out.push_back(model_.predict(row, with_probabilities));
+    }
+    return out;
+  }
+
+ private:
+  const WristModel& model_;
+};
+
+}  // namespace
+
+std::unique_ptr<Classifier> make_cpu_classifier(const WristModel& model) {
+  return std::make_unique<CpuClassifier>(model);
+}
+
+}  // namespace sasl

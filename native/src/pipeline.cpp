@@ -143,19 +143,33 @@ MaskPlan FrameLogic::plan(const FrameFeatures& out, bool have_motion) const {
 // One frame
 
 void run_frame(FrameLogic& logic, FaceDetector& detector, FrameStages& stages, const cv::Mat& bgr,
-               FrameFeatures& out, StageImages* st) {
+               FrameFeatures& out, StageImages* st, StageTimes* times) {
   out = logic.begin(bgr);
-  stages.begin_frame(bgr);
+  if (times) ++times->frames;
+  GreyFrame grey;
+  {
+    StageTimer timer(stage_slot(times, &StageTimes::colour_ns));
+    stages.begin_frame(bgr);
+    grey = stages.grey();
+  }
 
   // Face.
   cv::Rect face;
-  const bool found = detector.detect(stages.grey(), face);
+  bool found;
+  {
+    StageTimer timer(stage_slot(times, &StageTimes::face_ns));
+    found = detector.detect(grey, face);
+  }
   logic.record_face(out, found, face);
   const bool have_face = out.face_used.area() > 0;
 
   // Motion: always updated, so the background state follows the video whether or not a face exists.
   int pixels = 0;
-  const bool have_motion = stages.motion(pixels);
+  bool have_motion;
+  {
+    StageTimer timer(stage_slot(times, &StageTimes::motion_ns));
+    have_motion = stages.motion(pixels);
+  }
   out.motion_pixels = have_motion ? pixels : 0;
   logic.gate(out, have_motion);
 
@@ -167,7 +181,11 @@ void run_frame(FrameLogic& logic, FaceDetector& detector, FrameStages& stages, c
   if (!have_face || (!out.processed && !st)) return;
 
   const MaskPlan plan = logic.plan(out, have_motion);
-  stages.masks(bgr, plan, out, st);
+  {
+    StageTimer timer(stage_slot(times, &StageTimes::masks_ns));
+    stages.masks(bgr, plan, out, st);
+  }
+  if (times) ++times->masked_frames;
 
   if (st) {
     if (out.face_found) cv::rectangle(st->face, out.face, {0, 255, 0}, 2);
@@ -198,9 +216,16 @@ void finishing_on_error(FrameStages& stages, Fn&& fn) {
 
 }  // namespace
 
+void PipelineExtractor::set_stage_times(StageTimes* times) {
+  times_ = times;
+  stages_->set_stage_times(times);
+}
+
 FrameFeatures PipelineExtractor::process(const cv::Mat& bgr, StageImages* st) {
+  StageTimer total(stage_slot(times_, &StageTimes::extract_ns));
   FrameFeatures out;
-  finishing_on_error(*stages_, [&] { run_frame(logic_, *detector_, *stages_, bgr, out, st); });
+  finishing_on_error(*stages_, [&] { run_frame(logic_, *detector_, *stages_, bgr, out, st, times_); });
+  StageTimer finishing(stage_slot(times_, &StageTimes::finish_ns));
   stages_->finish();
   return out;
 }
@@ -209,6 +234,7 @@ std::vector<FrameFeatures> PipelineExtractor::process_batch(const std::vector<cv
                                                             const std::vector<StageImages*>& stages) {
   if (!stages.empty() && stages.size() != frames.size())
     throw Error("process_batch: stage image list and frame list differ in length");
+  StageTimer total(stage_slot(times_, &StageTimes::extract_ns));
   std::vector<FrameFeatures> out(frames.size());
   const size_t capacity = static_cast<size_t>(std::max(1, stages_->batch_capacity()));
   for (size_t start = 0; start < frames.size(); start += capacity) {
@@ -217,10 +243,14 @@ std::vector<FrameFeatures> PipelineExtractor::process_batch(const std::vector<cv
                                      frames.begin() + static_cast<std::ptrdiff_t>(end));
     for (const cv::Mat& f : chunk) logic_.check(f);  // refuse a bad frame before any work starts
     finishing_on_error(*stages_, [&] {
-      stages_->prefetch(chunk);
+      {
+        StageTimer timer(stage_slot(times_, &StageTimes::colour_ns));  // CUDA: uploads, starts phase A
+        stages_->prefetch(chunk);
+      }
       for (size_t i = start; i < end; ++i)
-        run_frame(logic_, *detector_, *stages_, frames[i], out[i], stages.empty() ? nullptr : stages[i]);
+        run_frame(logic_, *detector_, *stages_, frames[i], out[i], stages.empty() ? nullptr : stages[i], times_);
     });
+    StageTimer finishing(stage_slot(times_, &StageTimes::finish_ns));
     stages_->finish();
   }
   return out;

@@ -14,6 +14,7 @@
 
 #include "sasl/extract.hpp"
 #include "sasl/params.hpp"
+#include "sasl/timing.hpp"
 
 namespace sasl::pipeline {
 
@@ -99,11 +100,20 @@ class FrameStages {
   // when out.processed; with st, also st->skin, moving_skin, cleaned, features.
   virtual void masks(const cv::Mat& bgr, const MaskPlan& plan, FrameFeatures& out, StageImages* st) = 0;
   virtual void finish() {}
+
+  // Per-stage timing (null: none). run_frame() times each call above as a whole; a backend that
+  // can split masks() adds its parts to times()->skin_ns, morphology_ns and align_resize_ns.
+  void set_stage_times(StageTimes* times) { times_ = times; }
+  StageTimes* times() const { return times_; }
+
+ private:
+  StageTimes* times_ = nullptr;
 };
 
-// One frame through the shared logic (the CPU backend's process()).
+// One frame through the shared logic (the CPU backend's process()). With times, each stage's wall
+// time is added to it (StageTimes); without, no clock is read.
 void run_frame(FrameLogic& logic, FaceDetector& detector, FrameStages& stages, const cv::Mat& bgr,
-               FrameFeatures& out, StageImages* st);
+               FrameFeatures& out, StageImages* st, StageTimes* times = nullptr);
 
 // An Extractor made of the shared logic, a face detector and a backend's stages.
 class PipelineExtractor final : public Extractor {
@@ -114,8 +124,10 @@ class PipelineExtractor final : public Extractor {
   std::vector<FrameFeatures> process_batch(const std::vector<cv::Mat>& frames,
                                            const std::vector<StageImages*>& stages) override;
   int batch_size() const override { return stages_->batch_capacity(); }
+  void set_stage_times(StageTimes* times) override;
 
  private:
+  StageTimes* times_ = nullptr;
   FrameLogic logic_;
   std::unique_ptr<FaceDetector> detector_;
   std::unique_ptr<FrameStages> stages_;

@@ -117,3 +117,57 @@ def test_malformed_labels_refused(sasl_bin, tmp_path, content, words):
 def test_unknown_option_is_a_usage_error(sasl_bin, tmp_path):
     r = run_sasl("predict", "x.mp4", "--modle", "m", check=False)
     assert r.returncode == 2 and "unknown option --modle" in r.stderr
+
+
+# `sasl bench` (design section 7): per-stage and end-to-end figures, the machine, JSON.
+
+BENCH_STAGES = ["decode", "face", "skin", "motion", "morphology", "align_resize", "svm"]
+
+
+@pytest.mark.parametrize("mode", ["--preload", "--stream"])
+def test_bench_prints_tables_and_writes_json(sasl_bin, tmp_path, mode):
+    import json
+    out = tmp_path / "bench.json"
+    clip = real_clip("asl_soup_320x240.mp4")
+    r = run_sasl("bench", clip, "--model", MODEL, "--preset", "orig,mod", "--repeat", "1", mode, "--json", out)
+    for part in ("machine:", "Table 5.3", "Table 6.6", "face detection", "background subtraction", "align + resize",
+                 "SVM (both wrists)", "mod/orig", "baseline: libsvm svm_predict", "ours: libsvm (CPU)"):
+        assert part in r.stdout, part
+    data = json.loads(out.read_text())
+    assert not list(tmp_path.glob("bench.json.tmp*"))
+    assert data["machine"]["cores"] >= 1 and data["machine"]["cpu"]
+    assert data["machine"]["cpu"] in r.stdout
+    assert data["backend"] == "cpu" and data["machine"]["cuda_device"] is None
+    assert data["mode"] == mode[2:] and data["repeat"] == 1 and data["presets"] == ["orig", "mod"]
+    assert [run["preset"] for run in data["runs"]] == ["orig", "mod"]
+    for run in data["runs"]:
+        assert run["frames"] == 41 and run["video"] == str(clip)
+        e = run["end_to_end"]
+        assert e["mean_fps"] > 0 and 0 < e["min_instantaneous_fps"]
+        assert 0 < e["median_latency_ms"] <= e["p99_latency_ms"] <= e["max_latency_ms"]
+        for stage in BENCH_STAGES:
+            assert run["stages"][stage]["fps"] > 0, stage
+        paths = {p["path"]: p for p in run["svm"]}
+        assert paths["libsvm_predict"]["baseline"] and not paths["ours_probability"]["baseline"]
+        assert paths["ours_cells"]["cells_equal"] == paths["ours_cells"]["frames"] == run["processed"]
+
+
+def test_bench_without_model_has_no_svm_stage(sasl_bin, tmp_path):
+    r = run_sasl("bench", real_clip("asl_soup_320x240.mp4"), "--repeat", "1")
+    assert "SVM (both wrists)" not in r.stdout and "model: none" in r.stdout
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--preload", "--stream"], "exclude each other"),
+    (["--repeat", "0"], "--repeat"),
+    (["--batch", "x"], "--batch"),
+])
+def test_bench_usage_errors(sasl_bin, tmp_path, args, words):
+    r = run_sasl("bench", real_clip("asl_soup_320x240.mp4"), *args, check=False)
+    assert r.returncode == 2 and words in r.stderr, r.stderr
+
+
+def test_bench_bad_video_refused(sasl_bin, tmp_path):
+    out = tmp_path / "bench.json"
+    r = run_sasl("bench", tmp_path / "missing.mp4", "--json", out, check=False)
+    assert_refused(r, out, "missing.mp4")

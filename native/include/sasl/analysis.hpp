@@ -9,6 +9,7 @@
 
 #include "sasl/extract.hpp"
 #include "sasl/model.hpp"
+#include "sasl/timing.hpp"
 #include "sasl/video.hpp"
 
 namespace sasl {
@@ -21,9 +22,24 @@ struct FramePrediction {
 // Progress: (frames done, frames expected or -1). Return false to cancel.
 using ProgressFn = std::function<bool(int, int)>;
 
+// What analyse_video measured, when asked to (AnalysisOptions::timing).
+struct AnalysisTiming {
+  StageTimes stages;             // per-stage totals over the video (decode, extraction stages, SVM)
+  double setup_seconds = 0;      // backend, extractor (face cascade), classifier, opening the video
+  double preload_seconds = 0;    // preload: reading and decoding every frame before the first is processed
+  double loop_seconds = 0;       // end to end: the first frame in to the last prediction out (stream: decoding included)
+  // Per frame, in order: reading it (stream: decoding), extraction, classification. A batch of
+  // frames extracted together (CUDA throughput mode) gives each of its frames the batch's time / its size.
+  std::vector<double> frame_seconds;
+  int batch = 1;                 // frames per extraction call
+  std::string classifier;        // Classifier::name(); empty without a model
+};
+
 struct AnalysisOptions {
   std::string backend = "cpu";
   bool preload = false;
+  int max_batch = 0;               // frames per extraction call at most; 0 = the backend's choice, 1 = frame by frame
+  AnalysisTiming* timing = nullptr;  // filled when given (no clock is read otherwise)
   bool keep_features = false;      // keep the 40x30 images in the result
   bool with_probabilities = true;
   ProgressFn progress;
@@ -41,7 +57,8 @@ struct AnalysisResult {
   int processed() const;
 };
 
-// model may be null (extraction only).
+// model may be null (extraction only). Prediction goes through the backend's classifier
+// (Backend::make_classifier), one call per extraction batch with the batch's processed frames.
 AnalysisResult analyse_video(const std::string& path, const ExtractionParams& params,
                              const WristModel* model, const AnalysisOptions& options);
 

@@ -7,7 +7,9 @@
 
 #include <opencv2/core.hpp>
 
+#include "sasl/model.hpp"
 #include "sasl/params.hpp"
+#include "sasl/timing.hpp"
 
 namespace sasl {
 
@@ -51,6 +53,9 @@ class Extractor {
   }
   // How many frames process_batch() likes at once; 1 = no gain over process().
   virtual int batch_size() const { return 1; }
+  // From now on, add each stage's wall time to *times (null: stop timing). An extractor that cannot
+  // time its stages leaves it untouched.
+  virtual void set_stage_times(StageTimes* /*times*/) {}
 };
 
 class Backend {
@@ -58,6 +63,9 @@ class Backend {
   virtual ~Backend() = default;
   virtual std::string name() const = 0;
   virtual std::unique_ptr<Extractor> make_extractor(const ExtractionParams& params) const = 0;
+  // The wrist classifier this backend predicts with (model must outlive it). The default is libsvm
+  // on the host (make_cpu_classifier); the CUDA backend evaluates both SVMs on the GPU.
+  virtual std::unique_ptr<Classifier> make_classifier(const WristModel& model) const;
 };
 
 struct DeviceInfo {

@@ -70,6 +70,20 @@ class WristModel {
   std::unique_ptr<SvmHandle> right_, left_;
 };
 
+// Both wrists' cells for a batch of feature vectors: what a backend predicts with
+// (Backend::make_classifier). Results equal WristModel::predict on each row.
+class Classifier {
+ public:
+  virtual ~Classifier() = default;
+  virtual std::string name() const = 0;  // for reports: "libsvm (CPU)", "GPU SVM (...)"
+  // features: n rows of feature_size() floats each (feature_vector(): [0,1], row-major). Returns n
+  // predictions. Throws sasl::Error (a cell outside the grid, a model without SVMs, a device error).
+  virtual std::vector<WristPrediction> predict(const float* features, int n, bool with_probabilities) = 0;
+};
+
+// libsvm on the host, through WristModel::predict row by row. The model must outlive it.
+std::unique_ptr<Classifier> make_cpu_classifier(const WristModel& model);
+
 // One labelled frame for training: features (0..255, feature_height x feature_width) and cells.
 struct TrainingSample {
   std::vector<float> features;  // [0,1], size feature_size

@@ -1,0 +1,145 @@
+// Per-stage timing inside the pipeline (AnalysisOptions::timing, sasl/timing.hpp) and the benchmark
+// (sasl/bench.hpp) on a real clip with the CPU backend: timing must not change any result, the
+// figures must add up, and the report must carry the machine and every stage.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <filesystem>
+#include <numeric>
+#include <string>
+
+#include "sasl/analysis.hpp"
+#include "sasl/bench.hpp"
+#include "sasl/error.hpp"
+#include "sasl/model.hpp"
+
+using namespace sasl;
+namespace fs = std::filesystem;
+
+namespace {
+
+const std::string kModel = std::string(SASL_SOURCE_DIR) + "/models/default.saslmodel";
+const std::string kSmallClip = std::string(SASL_SHARED_DIR) + "/real/asl_soup_320x240.mp4";
+
+// The clip when OpenCV can read it here (the GPU machine has no videoio).
+bool readable(const std::string& path) {
+  try {
+    open_video(path);
+    return true;
+  } catch (const Error&) {
+    return false;
+  }
+}
+
+#define NEEDS_CLIP_AND_MODEL()                                                                   \
+  if (!readable(kSmallClip)) GTEST_SKIP() << kSmallClip << " not readable here";                \
+  if (!fs::exists(kModel)) GTEST_SKIP() << kModel << " not found"
+
+}  // namespace
+
+TEST(Timing, LeavesResultsUnchangedAndAddsUp) {
+  NEEDS_CLIP_AND_MODEL();
+  const WristModel model = WristModel::load(kModel);
+  for (const bool preload : {false, true}) {
+    AnalysisOptions plain;
+    plain.preload = preload;
+    plain.keep_features = true;
+    const AnalysisResult a = analyse_video(kSmallClip, model.extraction, &model, plain);
+    AnalysisTiming timing;
+    AnalysisOptions timed = plain;
+    timed.timing = &timing;
+    const AnalysisResult b = analyse_video(kSmallClip, model.extraction, &model, timed);
+
+    ASSERT_EQ(a.frames.size(), b.frames.size());
+    for (size_t i = 0; i < a.frames.size(); ++i) {
+      const FramePrediction &x = a.frames[i], &y = b.frames[i];
+      EXPECT_EQ(x.features.face_used, y.features.face_used);
+      EXPECT_EQ(x.features.processed, y.features.processed);
+      EXPECT_EQ(x.features.cleaned_pixels, y.features.cleaned_pixels);
+      if (x.features.processed) EXPECT_EQ(cv::norm(x.features.features, y.features.features, cv::NORM_INF), 0);
+      EXPECT_EQ(x.cells.right_cell, y.cells.right_cell);
+      EXPECT_EQ(x.cells.left_cell, y.cells.left_cell);
+      EXPECT_EQ(x.cells.right_prob, y.cells.right_prob);
+    }
+
+    const StageTimes& t = timing.stages;
+    const auto frames = static_cast<int64_t>(b.frames.size());
+    EXPECT_EQ(t.frames, frames);
+    EXPECT_EQ(t.masked_frames, b.processed());  // no stage images asked for: masks run on processed frames
+    EXPECT_EQ(t.predicted_frames, b.processed());
+    EXPECT_GT(b.processed(), 0);
+    for (const int64_t ns : {t.decode_ns, t.colour_ns, t.face_ns, t.motion_ns, t.masks_ns, t.skin_ns, t.morphology_ns,
+                             t.align_resize_ns, t.extract_ns, t.svm_ns})
+      EXPECT_GT(ns, 0);
+    EXPECT_LE(t.skin_ns + t.morphology_ns + t.align_resize_ns, t.masks_ns);
+    EXPECT_LE(t.colour_ns + t.face_ns + t.motion_ns + t.masks_ns + t.finish_ns, t.extract_ns);
+    EXPECT_EQ(timing.batch, 1);
+    EXPECT_EQ(timing.classifier, "libsvm (CPU)");
+    ASSERT_EQ(timing.frame_seconds.size(), b.frames.size());
+    const double per_frame = std::accumulate(timing.frame_seconds.begin(), timing.frame_seconds.end(), 0.0);
+    EXPECT_GT(per_frame, 0);
+    EXPECT_LE(per_frame, timing.loop_seconds);
+    EXPECT_LE((t.extract_ns + t.svm_ns) * 1e-9, timing.loop_seconds);
+    EXPECT_GT(timing.setup_seconds, 0);
+    if (preload) {
+      EXPECT_GT(timing.preload_seconds, 0);
+      EXPECT_NEAR(timing.preload_seconds, t.decode_ns * 1e-9, 1e-3);
+    } else {
+      EXPECT_EQ(timing.preload_seconds, 0);
+      EXPECT_LE(t.decode_ns * 1e-9, timing.loop_seconds);  // streaming: decoding is inside end to end
+    }
+  }
+}
+
+TEST(Bench, ReportsEveryStageAndTheMachine) {
+  NEEDS_CLIP_AND_MODEL();
+  const WristModel model = WristModel::load(kModel);
+  BenchOptions o;
+  o.repeat = 2;
+  o.preload = true;
+  const BenchReport rep = run_bench({kSmallClip},
+                                    {{"mod", ExtractionParams::for_preset(Preset::Mod)},
+                                     {"default", ExtractionParams::for_preset(Preset::Default)}},
+                                    &model, kModel, o);
+  EXPECT_FALSE(rep.machine.cpu.empty());
+  EXPECT_GT(rep.machine.cores, 0);
+  EXPECT_TRUE(rep.machine.cuda_device.empty());
+  ASSERT_EQ(rep.runs.size(), 2u);
+  for (const BenchRun& r : rep.runs) {
+    EXPECT_EQ(r.frames, 41);
+    EXPECT_GT(r.mean_fps, 0);
+    EXPECT_GT(r.min_instantaneous_fps, 0);
+    EXPECT_LE(r.median_latency_ms, r.p99_latency_ms);
+    EXPECT_LE(r.p99_latency_ms, r.max_latency_ms);
+    EXPECT_NEAR(r.min_instantaneous_fps, 1e3 / r.max_latency_ms, 1e-6 * r.min_instantaneous_fps + 1e-9);
+    EXPECT_EQ(r.run_mean_fps.size(), 2u);
+    EXPECT_EQ(r.stages.frames, r.frames);
+    for (const StageRate& s : stage_rates(r.stages, true))
+      if (s.key == "decode" || s.key == "face" || s.key == "skin" || s.key == "motion" || s.key == "morphology" ||
+          s.key == "align_resize" || s.key == "svm")
+        EXPECT_GT(s.fps(), 0) << s.key;
+    ASSERT_EQ(r.svm.size(), 5u);
+    for (const SvmPathRate& s : r.svm) {
+      EXPECT_EQ(s.frames, r.processed) << s.key;
+      EXPECT_GT(s.fps(), 0) << s.key;
+      if (!s.compared_with.empty()) EXPECT_EQ(s.equal, s.frames) << s.key;  // the CPU path is libsvm's
+    }
+  }
+  const std::string table = format_bench(rep);
+  for (const char* part : {"Table 5.3", "Table 6.6", rep.machine.cpu.c_str(), "face detection", "skin detection",
+                           "background subtraction", "morphology", "align + resize", "SVM (both wrists)", "baseline: libsvm",
+                           "default/mod"})
+    EXPECT_NE(table.find(part), std::string::npos) << part << "\n" << table;
+  const std::string json = bench_json(rep);
+  for (const char* part : {"\"machine\"", "\"cpu\"", "\"cores\"", "\"min_instantaneous_fps\"", "\"p99_latency_ms\"",
+                           "\"align_resize\"", "\"libsvm_predict\"", "\"mode\": \"preload\""})
+    EXPECT_NE(json.find(part), std::string::npos) << part;
+}
+
+TEST(Bench, RefusesBadInput) {
+  BenchOptions o;
+  EXPECT_THROW(run_bench({}, {{"default", ExtractionParams()}}, nullptr, "", o), Error);
+  EXPECT_THROW(run_bench({"/nonexistent/clip.mp4"}, {{"default", ExtractionParams()}}, nullptr, "", o), Error);
+  o.repeat = 0;
+  EXPECT_THROW(run_bench({kSmallClip}, {{"default", ExtractionParams()}}, nullptr, "", o), Error);
+}

@@ -1,0 +1,341 @@
+// The backends' wrist classifiers (Backend::make_classifier): the CPU one is WristModel::predict,
+// row for row; the CUDA one (both SVMs on the GPU, cuda/cuda_classifier.hpp) must give the CPU's
+// cells on the bundled default model over the features of real clips (extracted with the CPU
+// backend), on at least 99.9% of frames. It prints one line per clip and preset and the share:
+//
+//   [cuda-classifier] CLIP PRESET: N frames, cells equal a/N (right b, left c), max |p diff| d
+//
+// Clips: tests/data/generated/real_*.y4m[.gz] (tools/make_cuda_test_data.sh; the GPU machine has
+// no videoio), under $SASL_CUDA_CLIPS, ./tests/data/generated or the source tree, else
+// SASL_SHARED_DIR/real/*.mp4 where OpenCV can read them. The CUDA tests skip without a device.
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <random>
+#include <set>
+#include <string>
+#include <vector>
+
+#include "sasl/analysis.hpp"
+#include "sasl/error.hpp"
+#include "sasl/extract.hpp"
+#include "sasl/model.hpp"
+#include "sasl/video.hpp"
+
+#ifdef SASL_HAVE_ZLIB
+#include <zlib.h>
+#endif
+
+using namespace sasl;
+namespace fs = std::filesystem;
+
+namespace {
+
+const std::string kModel = std::string(SASL_SOURCE_DIR) + "/models/default.saslmodel";
+
+bool gpu_available() { return cuda_built() && !cuda_devices().empty(); }
+
+bool ends_with(const std::string& s, const std::string& suffix) {
+  return s.size() >= suffix.size() && s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
+}
+
+std::vector<fs::path> data_dirs() {
+  std::vector<fs::path> dirs;
+  if (const char* env = std::getenv("SASL_CUDA_CLIPS")) dirs.emplace_back(env);
+  dirs.emplace_back("tests/data/generated");
+  dirs.emplace_back(std::string(SASL_SOURCE_DIR) + "/tests/data/generated");
+  std::vector<fs::path> out;
+  std::set<std::string> seen;
+  std::error_code ec;
+  for (const auto& d : dirs)
+    if (fs::is_directory(d, ec) && seen.insert(fs::weakly_canonical(d, ec).string()).second) out.push_back(d);
+  return out;
+}
+
+std::string stem_of(const fs::path& p) {
+  std::string n = p.filename().string();
+  for (const char* ext : {".gz", ".y4m", ".mp4"})
+    if (ends_with(n, ext)) n = n.substr(0, n.size() - std::string(ext).size());
+  return n.rfind("real_", 0) == 0 ? n.substr(5) : n;
+}
+
+// The real clips: generated .y4m[.gz] first, then the .mp4 originals not already found.
+std::vector<fs::path> real_clips() {
+  std::vector<fs::path> out;
+  std::set<std::string> have;
+  std::error_code ec;
+  for (const auto& d : data_dirs()) {
+    std::vector<fs::path> here;
+    for (const auto& e : fs::directory_iterator(d, ec)) {
+      const std::string n = e.path().filename().string();
+      if (n.rfind("real_", 0) == 0 && (ends_with(n, ".y4m") || ends_with(n, ".y4m.gz"))) here.push_back(e.path());
+    }
+    std::sort(here.begin(), here.end());
+    for (const auto& p : here)
+      if (have.insert(stem_of(p)).second) out.push_back(p);
+  }
+  const fs::path shared = fs::path(SASL_SHARED_DIR) / "real";
+  if (!std::string(SASL_SHARED_DIR).empty() && fs::is_directory(shared, ec)) {
+    std::vector<fs::path> mp4;
+    for (const auto& e : fs::directory_iterator(shared, ec))
+      if (e.path().extension() == ".mp4" && !have.count(e.path().stem().string())) mp4.push_back(e.path());
+    std::sort(mp4.begin(), mp4.end());
+    out.insert(out.end(), mp4.begin(), mp4.end());
+  }
+  return out;
+}
+
+std::vector<cv::Mat> read_frames(const std::string& path) {
+  std::vector<cv::Mat> frames;
+  auto src = open_video(path);
+  cv::Mat f;
+  while (src->next(f)) frames.push_back(f.clone());
+  return frames;
+}
+
+// .y4m.gz -> a temporary .y4m (the reader wants a plain file); the caller removes it.
+fs::path inflate(const fs::path& path, const std::string& tag) {
+  const std::string p = path.string();
+#ifdef SASL_HAVE_ZLIB
+  const fs::path tmp = fs::temp_directory_path() / ("sasl_classifier_" + tag + "_" + std::to_string(getpid()) + ".y4m");
+  gzFile in = gzopen(p.c_str(), "rb");
+  if (!in) throw Error("cannot open '" + p + "'");
+  std::ofstream out(tmp, std::ios::binary);
+  std::vector<char> buf(1 << 20);
+  int n;
+  while ((n = gzread(in, buf.data(), static_cast<unsigned>(buf.size()))) > 0) out.write(buf.data(), n);
+  gzclose(in);
+  if (n < 0) {
+    fs::remove(tmp);
+    throw Error("corrupt '" + p + "'");
+  }
+  return tmp;
+#else
+  (void)tag;
+  throw Error("'" + p + "' is gzip-compressed and this build has no zlib");
+#endif
+}
+
+std::vector<cv::Mat> read_clip(const fs::path& path) {
+  if (!ends_with(path.string(), ".gz")) return read_frames(path.string());
+  const fs::path tmp = inflate(path, "read");
+  try {
+    auto frames = read_frames(tmp.string());
+    fs::remove(tmp);
+    return frames;
+  } catch (...) {
+    fs::remove(tmp);
+    throw;
+  }
+}
+
+// The installed default cascade, else a copy beside the clips (the GPU machine has no opencv-data).
+std::string cascade_file() {
+  std::error_code ec;
+  if (fs::exists("/usr/share/opencv4/haarcascades/haarcascade_frontalface_alt2.xml", ec)) return "";
+  for (const auto& d : data_dirs())
+    if (fs::exists(d / "haarcascade_frontalface_alt2.xml", ec)) return (d / "haarcascade_frontalface_alt2.xml").string();
+  return "";
+}
+
+// The processed frames' feature vectors (rows of 1200 floats) of a clip, extracted on the CPU.
+std::vector<float> cpu_features(const std::vector<cv::Mat>& frames, ExtractionParams p, int& n) {
+  if (p.cascade.empty()) p.cascade = cascade_file();
+  auto ex = make_backend("cpu")->make_extractor(p);
+  std::vector<float> rows;
+  n = 0;
+  for (const cv::Mat& f : frames) {
+    const FrameFeatures out = ex->process(f);
+    if (!out.processed) continue;
+    const std::vector<float> v = feature_vector(out.features);
+    rows.insert(rows.end(), v.begin(), v.end());
+    ++n;
+  }
+  return rows;
+}
+
+// Feature rows like the extractor's: a few bright blobs of k/255 values, and an empty row.
+std::vector<float> synthetic_rows(int n, unsigned seed) {
+  std::mt19937 rng(seed);
+  std::vector<float> rows(static_cast<size_t>(n) * 1200, 0.f);
+  std::uniform_int_distribution<int> x(0, 35), y(0, 25), level(100, 255);
+  for (int r = 1; r < n; ++r)
+    for (int b = 0; b < 3; ++b) {
+      const int cx = x(rng), cy = y(rng);
+      for (int dy = 0; dy < 5; ++dy)
+        for (int dx = 0; dx < 5; ++dx) rows[static_cast<size_t>(r) * 1200 + (cy + dy) * 40 + cx + dx] = level(rng) / 255.f;
+    }
+  return rows;
+}
+
+void expect_same(const WristPrediction& a, const WristPrediction& b, const std::string& what) {
+  EXPECT_EQ(a.right_cell, b.right_cell) << what;
+  EXPECT_EQ(a.left_cell, b.left_cell) << what;
+  EXPECT_EQ(a.right_conf, b.right_conf) << what;
+  EXPECT_EQ(a.left_conf, b.left_conf) << what;
+  EXPECT_EQ(a.right_prob, b.right_prob) << what;
+  EXPECT_EQ(a.left_prob, b.left_prob) << what;
+}
+
+}  // namespace
+
+TEST(Classifier, CpuClassifierIsWristModelPredict) {
+  if (!fs::exists(kModel)) GTEST_SKIP() << kModel << " not found";
+  const WristModel model = WristModel::load(kModel);
+  auto classifier = make_backend("cpu")->make_classifier(model);
+  EXPECT_EQ(classifier->name(), "libsvm (CPU)");
+  const int n = 12;
+  const std::vector<float> rows = synthetic_rows(n, 5);
+  for (const bool probabilities : {true, false}) {
+    const std::vector<WristPrediction> batch = classifier->predict(rows.data(), n, probabilities);
+    ASSERT_EQ(batch.size(), static_cast<size_t>(n));
+    for (int r = 0; r < n; ++r) {
+      const std::vector<float> row(rows.begin() + r * 1200, rows.begin() + (r + 1) * 1200);
+      expect_same(batch[static_cast<size_t>(r)], model.predict(row, probabilities), "row " + std::to_string(r));
+    }
+  }
+  EXPECT_TRUE(classifier->predict(nullptr, 0, true).empty());
+  EXPECT_THROW(classifier->predict(nullptr, 2, true), Error);
+}
+
+TEST(Classifier, RefusesAModelWithoutSvms) {
+  const WristModel empty;
+  auto classifier = make_cpu_classifier(empty);
+  const std::vector<float> row(1200, 0.f);
+  EXPECT_THROW(classifier->predict(row.data(), 1, true), Error);
+  if (gpu_available()) {
+    try {
+      make_backend("cuda")->make_classifier(empty)->predict(row.data(), 1, true);
+      FAIL() << "the CUDA classifier should refuse a model without SVMs";
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find("no trained SVMs"), std::string::npos) << e.what();
+    }
+  }
+}
+
+TEST(CudaClassifier, CellsEqualTheCpuOnRealClipFeatures) {
+  if (!gpu_available()) GTEST_SKIP() << "no CUDA device (or a build without CUDA): CUDA tests skipped";
+  if (!fs::exists(kModel)) GTEST_SKIP() << kModel << " not found";
+  const WristModel model = WristModel::load(kModel);
+  auto cpu = make_cpu_classifier(model);
+  auto gpu = make_backend("cuda")->make_classifier(model);
+  std::printf("[cuda-classifier] classifier: %s\n", gpu->name().c_str());
+  long long frames = 0, equal = 0, equal_cells_only = 0;
+  int clips = 0;
+  for (const fs::path& clip : real_clips()) {
+    std::vector<cv::Mat> video;
+    try {
+      video = read_clip(clip);
+    } catch (const Error& e) {
+      std::printf("[cuda-classifier] %s: not readable here (%s): skipped\n", clip.string().c_str(), e.what());
+      continue;
+    }
+    if (video.empty()) continue;
+    ++clips;
+    for (const Preset preset : {Preset::Default, Preset::Mod, Preset::Orig}) {
+      int n = 0;
+      const std::vector<float> rows = cpu_features(video, ExtractionParams::for_preset(preset), n);
+      if (n == 0) continue;
+      const std::vector<WristPrediction> a = cpu->predict(rows.data(), n, true);
+      const std::vector<WristPrediction> b = gpu->predict(rows.data(), n, true);
+      const std::vector<WristPrediction> a_cells = cpu->predict(rows.data(), n, false);
+      const std::vector<WristPrediction> b_cells = gpu->predict(rows.data(), n, false);
+      ASSERT_EQ(b.size(), a.size());
+      ASSERT_EQ(b_cells.size(), a_cells.size());
+      int same = 0, right = 0, left = 0, same_cells = 0;
+      double max_diff = 0;
+      for (int r = 0; r < n; ++r) {
+        const WristPrediction &x = a[static_cast<size_t>(r)], &y = b[static_cast<size_t>(r)];
+        right += x.right_cell == y.right_cell;
+        left += x.left_cell == y.left_cell;
+        same += x.right_cell == y.right_cell && x.left_cell == y.left_cell;
+        same_cells += a_cells[static_cast<size_t>(r)].right_cell == b_cells[static_cast<size_t>(r)].right_cell &&
+                      a_cells[static_cast<size_t>(r)].left_cell == b_cells[static_cast<size_t>(r)].left_cell;
+        ASSERT_EQ(x.right_prob.size(), y.right_prob.size());
+        ASSERT_EQ(x.left_prob.size(), y.left_prob.size());
+        for (size_t c = 0; c < x.right_prob.size(); ++c) max_diff = std::max(max_diff, std::abs(x.right_prob[c] - y.right_prob[c]));
+        for (size_t c = 0; c < x.left_prob.size(); ++c) max_diff = std::max(max_diff, std::abs(x.left_prob[c] - y.left_prob[c]));
+      }
+      std::printf("[cuda-classifier] %s %s: %d frames, cells equal %d/%d (right %d, left %d), cells only %d/%d, "
+                  "max |p diff| %.3g\n",
+                  stem_of(clip).c_str(), preset_name(preset), n, same, n, right, left, same_cells, n, max_diff);
+      EXPECT_LT(max_diff, 1e-6) << stem_of(clip) << " " << preset_name(preset);
+      frames += n;
+      equal += same;
+      equal_cells_only += same_cells;
+    }
+  }
+  if (clips == 0)
+    GTEST_SKIP() << "no real clip readable: run tools/make_cuda_test_data.sh and carry tests/data/generated, or set "
+                    "SASL_CUDA_CLIPS";
+  ASSERT_GT(frames, 0);
+  const double share = static_cast<double>(equal) / frames, share_cells = static_cast<double>(equal_cells_only) / frames;
+  std::printf("[cuda-classifier] all: %lld frames, cells equal on %.2f%% (with probabilities), %.2f%% (cells only)\n",
+              frames, 100 * share, 100 * share_cells);
+  EXPECT_GE(share, 0.999);
+  EXPECT_GE(share_cells, 0.999);
+}
+
+TEST(CudaClassifier, AnalyseVideoPredictsOnTheGpu) {
+  // analyse_video with --backend cuda classifies through the GPU classifier, a batch at a time; on
+  // frames whose features equal the CPU run's, the cells must too.
+  if (!gpu_available()) GTEST_SKIP() << "no CUDA device (or a build without CUDA): CUDA tests skipped";
+  if (!fs::exists(kModel)) GTEST_SKIP() << kModel << " not found";
+  const WristModel model = WristModel::load(kModel);
+  std::string video;
+  fs::path inflated;
+  for (const fs::path& clip : real_clips()) {
+    try {
+      if (ends_with(clip.string(), ".gz")) {
+        inflated = inflate(clip, "analyse");
+        video = inflated.string();
+      } else {
+        video = clip.string();
+      }
+      open_video(video);
+      break;
+    } catch (const Error&) {
+      if (!inflated.empty()) fs::remove(inflated);
+      inflated.clear();
+      video.clear();
+    }
+  }
+  struct RemoveAtEnd {
+    fs::path path;
+    ~RemoveAtEnd() {
+      std::error_code ec;
+      if (!path.empty()) fs::remove(path, ec);
+    }
+  } remove_inflated{inflated};
+  if (video.empty()) GTEST_SKIP() << "no real clip readable";
+  ExtractionParams p = model.extraction;
+  if (p.cascade.empty()) p.cascade = cascade_file();
+  AnalysisOptions o;
+  o.keep_features = true;
+  const AnalysisResult a = analyse_video(video, p, &model, o);
+  o.backend = "cuda";
+  AnalysisTiming timing;
+  o.timing = &timing;
+  const AnalysisResult b = analyse_video(video, p, &model, o);
+  ASSERT_EQ(a.frames.size(), b.frames.size());
+  EXPECT_NE(timing.classifier.find("GPU"), std::string::npos) << timing.classifier;
+  int compared = 0, equal = 0;
+  for (size_t i = 0; i < a.frames.size(); ++i) {
+    const FrameFeatures &fa = a.frames[i].features, &fb = b.frames[i].features;
+    if (!fa.processed || !fb.processed || cv::norm(fa.features, fb.features, cv::NORM_INF) != 0) continue;
+    ++compared;
+    equal += a.frames[i].cells.right_cell == b.frames[i].cells.right_cell &&
+             a.frames[i].cells.left_cell == b.frames[i].cells.left_cell;
+  }
+  std::printf("[cuda-classifier] analyse_video cuda (batches of %d): %d/%d frames with equal features have equal cells\n",
+              timing.batch, equal, compared);
+  ASSERT_GT(compared, 0);
+  EXPECT_GE(static_cast<double>(equal) / compared, 0.999);
+  EXPECT_EQ(timing.stages.predicted_frames, b.processed());
+}
