@@ -17,6 +17,7 @@
 #include <string>
 
 #include "cuda_check.cuh"
+#include "device_buffer.cuh"
 #include "face_cascade.hpp"
 
 namespace sasl {
@@ -34,37 +35,6 @@ struct DevLayer {
   int scan_offset;  // first scan-row index of this layer
 };
 
-// Grow-only device buffer.
-template <typename T>
-class DeviceBuffer {
- public:
-  DeviceBuffer() = default;
-  ~DeviceBuffer() {
-    if (ptr_) cudaFree(ptr_);  // no throwing from a destructor
-  }
-  DeviceBuffer(const DeviceBuffer&) = delete;
-  DeviceBuffer& operator=(const DeviceBuffer&) = delete;
-
-  void ensure(size_t n) {
-    if (n <= capacity_) return;
-    if (ptr_) {
-      SASL_CUDA_CHECK(cudaFree(ptr_));
-      ptr_ = nullptr;
-      capacity_ = 0;
-    }
-    SASL_CUDA_CHECK(cudaMalloc(reinterpret_cast<void**>(&ptr_), std::max<size_t>(n, 1) * sizeof(T)));
-    capacity_ = n;
-  }
-  void upload(const T* host, size_t n, cudaStream_t stream) {
-    ensure(n);
-    if (n) SASL_CUDA_CHECK(cudaMemcpyAsync(ptr_, host, n * sizeof(T), cudaMemcpyHostToDevice, stream));
-  }
-  T* get() const { return ptr_; }
-
- private:
-  T* ptr_ = nullptr;
-  size_t capacity_ = 0;
-};
 
 // Grow-only pinned host buffer.
 class PinnedBuffer {
