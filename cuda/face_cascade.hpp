@@ -11,6 +11,8 @@
 // No CUDA or OpenCV headers: this file compiles with g++ and nvcc alike.
 #pragma once
 #include <cmath>
+
+#include "rounded_math.hpp"
 #include <cstddef>
 #include <cstdint>
 #include <memory>
@@ -70,58 +72,6 @@ struct View {
   double area;                 // normrect.area()
 };
 
-// Rounded arithmetic: plain operators on the host (IEEE, round to nearest, no contraction on
-// x86-64 without -mfma), explicit round-to-nearest intrinsics on the device.
-SASL_HD float f_mul(float a, float b) {
-#if defined(__CUDA_ARCH__)
-  return __fmul_rn(a, b);
-#else
-  return a * b;
-#endif
-}
-SASL_HD float f_add(float a, float b) {
-#if defined(__CUDA_ARCH__)
-  return __fadd_rn(a, b);
-#else
-  return a + b;
-#endif
-}
-SASL_HD double d_mul(double a, double b) {
-#if defined(__CUDA_ARCH__)
-  return __dmul_rn(a, b);
-#else
-  return a * b;
-#endif
-}
-SASL_HD double d_add(double a, double b) {
-#if defined(__CUDA_ARCH__)
-  return __dadd_rn(a, b);
-#else
-  return a + b;
-#endif
-}
-SASL_HD double d_sub(double a, double b) {
-#if defined(__CUDA_ARCH__)
-  return __dsub_rn(a, b);
-#else
-  return a - b;
-#endif
-}
-SASL_HD double d_div(double a, double b) {
-#if defined(__CUDA_ARCH__)
-  return __ddiv_rn(a, b);
-#else
-  return a / b;
-#endif
-}
-SASL_HD double d_sqrt(double v) {
-#if defined(__CUDA_ARCH__)
-  return __dsqrt_rn(v);
-#else
-  return std::sqrt(v);
-#endif
-}
-
 // The result codes of CascadeClassifierImpl::runAt: 1 = accepted by every stage, -si = rejected by
 // stage si (so 0 = rejected by the first stage, which makes the scan skip the next position),
 // -1 also when setWindow refuses the window (flat, low-contrast patch).
@@ -132,12 +82,12 @@ SASL_HD int evaluate_window(const View& c, const int* sum, const uint32_t* sq) {
   // OpenCV sums the squares in int32 (wrapping) and casts the window difference to unsigned;
   // unsigned arithmetic gives the same bits.
   const uint32_t valsqsum = sq[c.nofs[0]] - sq[c.nofs[1]] - sq[c.nofs[2]] + sq[c.nofs[3]];
-  double nf = d_sub(d_mul(c.area, static_cast<double>(valsqsum)),
-                    d_mul(static_cast<double>(valsum), static_cast<double>(valsum)));
+  double nf = rn::dsub(rn::dmul(c.area, static_cast<double>(valsqsum)),
+                    rn::dmul(static_cast<double>(valsum), static_cast<double>(valsum)));
   if (!(nf > 0.)) return -1;  // varianceNormFactor = 1, setWindow returns false
-  nf = d_sqrt(nf);
-  const float vnf = static_cast<float>(d_div(1., nf));
-  if (!(d_mul(c.area, static_cast<double>(vnf)) < 1e-1)) return -1;
+  nf = rn::dsqrt(nf);
+  const float vnf = static_cast<float>(rn::ddiv(1., nf));
+  if (!(rn::dmul(c.area, static_cast<double>(vnf)) < 1e-1)) return -1;
 
   // predictOrdered<HaarEvaluator>
   for (int si = 0; si < c.nstages; ++si) {
@@ -152,15 +102,15 @@ SASL_HD int evaluate_window(const View& c, const int* sum, const uint32_t* sq) {
         // OptFeature::calc: weight * (int rectangle sum), in float
         const float s0 = static_cast<float>(sum[f.ofs[0][0]] - sum[f.ofs[0][1]] - sum[f.ofs[0][2]] + sum[f.ofs[0][3]]);
         const float s1 = static_cast<float>(sum[f.ofs[1][0]] - sum[f.ofs[1][1]] - sum[f.ofs[1][2]] + sum[f.ofs[1][3]]);
-        float ret = f_add(f_mul(f.weight[0], s0), f_mul(f.weight[1], s1));
+        float ret = rn::fadd(rn::fmul(f.weight[0], s0), rn::fmul(f.weight[1], s1));
         if (f.weight[2] != 0.0f) {
           const float s2 = static_cast<float>(sum[f.ofs[2][0]] - sum[f.ofs[2][1]] - sum[f.ofs[2][2]] + sum[f.ofs[2][3]]);
-          ret = f_add(ret, f_mul(f.weight[2], s2));
+          ret = rn::fadd(ret, rn::fmul(f.weight[2], s2));
         }
-        const float val = f_mul(ret, vnf);  // HaarEvaluator::operator(): calc * varianceNormFactor
+        const float val = rn::fmul(ret, vnf);  // HaarEvaluator::operator(): calc * varianceNormFactor
         idx = val < node.threshold ? node.left : node.right;
       } while (idx > 0);
-      stage_sum = d_add(stage_sum, static_cast<double>(c.leaves[tree.leaf_offset - idx]));
+      stage_sum = rn::dadd(stage_sum, static_cast<double>(c.leaves[tree.leaf_offset - idx]));
     }
     if (stage_sum < static_cast<double>(stage.threshold)) return -si;
   }

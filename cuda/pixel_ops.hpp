@@ -17,6 +17,7 @@
 //
 // No CUDA or OpenCV headers.
 #pragma once
+#include "rounded_math.hpp"
 #include <cstdint>
 
 #if defined(__CUDACC__)
@@ -27,34 +28,11 @@
 
 namespace sasl::px {
 
-SASL_PX_HD float fadd(float a, float b) {
-#if defined(__CUDA_ARCH__)
-  return __fadd_rn(a, b);
-#else
-  return a + b;
-#endif
-}
-SASL_PX_HD float fsub(float a, float b) {
-#if defined(__CUDA_ARCH__)
-  return __fsub_rn(a, b);
-#else
-  return a - b;
-#endif
-}
-SASL_PX_HD float fmul(float a, float b) {
-#if defined(__CUDA_ARCH__)
-  return __fmul_rn(a, b);
-#else
-  return a * b;
-#endif
-}
-SASL_PX_HD float fdiv(float a, float b) {
-#if defined(__CUDA_ARCH__)
-  return __fdiv_rn(a, b);
-#else
-  return a / b;
-#endif
-}
+// Rounded float arithmetic, shared with the face cascade.
+using rn::fadd;
+using rn::fsub;
+using rn::fmul;
+using rn::fdiv;
 // cvRound(float): round to nearest, ties to even (SSE cvtss2si in the default rounding mode).
 SASL_PX_HD int round_even(float v) {
 #if defined(__CUDA_ARCH__)
