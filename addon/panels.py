@@ -8,10 +8,14 @@ GROUPS = [("face", "Face detection"), ("skin", "Skin"), ("motion", "Motion"), ("
           ("morphology", "Morphology"), ("features", "Alignment and features")]
 
 
-class SASL_PT_main(bpy.types.Panel):
+class SidebarPanel:
+    """Where every SASL panel lives: 3D viewport > sidebar (N) > SASL."""
     bl_space_type = 'VIEW_3D'
     bl_region_type = 'UI'
     bl_category = "SASL"
+
+
+class SASL_PT_main(SidebarPanel, bpy.types.Panel):
     bl_label = "Sign to avatar"
 
     def draw(self, context):
@@ -45,10 +49,7 @@ class SASL_PT_main(bpy.types.Panel):
             box.label(text=f"{r.fps:.0f} frames per second")
 
 
-class SASL_PT_rig(bpy.types.Panel):
-    bl_space_type = 'VIEW_3D'
-    bl_region_type = 'UI'
-    bl_category = "SASL"
+class SASL_PT_rig(SidebarPanel, bpy.types.Panel):
     bl_parent_id = "SASL_PT_main"
     bl_label = "Target rig"
     bl_options = {'DEFAULT_CLOSED'}
@@ -71,10 +72,7 @@ class SASL_PT_rig(bpy.types.Panel):
         col.prop(s, "show_video")
 
 
-class SASL_PT_preview(bpy.types.Panel):
-    bl_space_type = 'VIEW_3D'
-    bl_region_type = 'UI'
-    bl_category = "SASL"
+class SASL_PT_preview(SidebarPanel, bpy.types.Panel):
     bl_parent_id = "SASL_PT_main"
     bl_label = "Preview"
     bl_options = {'DEFAULT_CLOSED'}
@@ -104,15 +102,12 @@ def _group_panel(group, label):
             if p["group"] == group:
                 col.prop(params, p["name"])
 
-    return type(f"SASL_PT_params_{group}", (bpy.types.Panel,), {
-        "bl_space_type": 'VIEW_3D', "bl_region_type": 'UI', "bl_category": "SASL", "bl_parent_id": "SASL_PT_params",
+    return type(f"SASL_PT_params_{group}", (SidebarPanel, bpy.types.Panel), {
+        "bl_parent_id": "SASL_PT_params",
         "bl_label": label, "bl_options": {'DEFAULT_CLOSED'}, "draw": draw})
 
 
-class SASL_PT_params(bpy.types.Panel):
-    bl_space_type = 'VIEW_3D'
-    bl_region_type = 'UI'
-    bl_category = "SASL"
+class SASL_PT_params(SidebarPanel, bpy.types.Panel):
     bl_parent_id = "SASL_PT_main"
     bl_label = "Parameters"
     bl_options = {'DEFAULT_CLOSED'}
