@@ -853,12 +853,28 @@ class CvWriter:
             os.remove(self.tmp)
 
 
-class Y4mWriter:
-    def __init__(self, path, W, H, fps, c420):
+class TempFileWriter:
+    """A file written under a temporary name; the caller renames it into place after close()."""
+
+    def __init__(self, path, mode):
         self.tmp = temp_name(path)
+        self.f = open(self.tmp, mode, **({} if "b" in mode else {"newline": "\n"}))
+
+    def close(self):
+        self.f.close()
+
+    def abort(self):
+        if not self.f.closed:
+            self.f.close()
+        if os.path.exists(self.tmp):
+            os.remove(self.tmp)
+
+
+class Y4mWriter(TempFileWriter):
+    def __init__(self, path, W, H, fps, c420):
+        super().__init__(path, "wb")
         self.c420 = c420
         num, den = fps_fraction(fps)
-        self.f = open(self.tmp, "wb")
         self.f.write(("YUV4MPEG2 W%d H%d F%d:%d Ip A1:1 %s\n"
                       % (W, H, num, den, "C420jpeg" if c420 else "C444")).encode("ascii"))
 
@@ -872,35 +888,18 @@ class Y4mWriter:
             self.f.write(np.ascontiguousarray(ycrcb[:, :, 2]).tobytes())   # U = Cb
             self.f.write(np.ascontiguousarray(ycrcb[:, :, 1]).tobytes())   # V = Cr
 
-    def close(self):
-        self.f.close()
-
-    def abort(self):
-        if not self.f.closed:
-            self.f.close()
-        if os.path.exists(self.tmp):
-            os.remove(self.tmp)
 
 
-class CsvWriter:
+class CsvWriter(TempFileWriter):
     HEADER = "frame,right_x,right_y,left_x,left_y,face_x,face_y,face_w,face_h\n"
 
     def __init__(self, path):
-        self.tmp = temp_name(path)
-        self.f = open(self.tmp, "w", newline="\n")
+        super().__init__(path, "w")
         self.f.write(self.HEADER)
 
     def write_row(self, row):
         self.f.write(row)
 
-    def close(self):
-        self.f.close()
-
-    def abort(self):
-        if not self.f.closed:
-            self.f.close()
-        if os.path.exists(self.tmp):
-            os.remove(self.tmp)
 
 
 # --------------------------------------------------------------------------------------------------
