@@ -69,6 +69,8 @@ train options:
   --C X --gamma X                SVM parameters (default 512, 0.000122: the thesis's)
   --grid-search                  k-fold cross-validated search over log2 C and log2 gamma
   --log2c BEGIN,END,STEP --log2g BEGIN,END,STEP --folds K --threads N
+  --every N                      train on every Nth labelled frame of each input (default 1)
+  --grid-every N                 grid search on every Nth training frame, final fit on all
   --no-probability               skip libsvm's probability model (faster training)
   --info TEXT                    free text stored in the model
   --verbose                      also show libsvm's own output
@@ -246,7 +248,7 @@ int cmd_extract(const Args& a) {
 int cmd_train(const Args& a) {
   check_options(a, {"--data", "--out", "--preset", "--set", "--backend", "--preload", "--quiet", "--C", "--gamma",
                     "--grid-search", "--log2c", "--log2g", "--folds", "--threads", "--no-probability", "--info",
-                    "--verbose"});
+                    "--verbose", "--every", "--grid-every"});
   if (!a.positional.empty()) throw UsageError("sasl train takes its inputs as --data FEATURES|VIDEO LABELS");
   const auto data = a.all("--data");
   if (data.empty()) throw UsageError("sasl train needs at least one --data FEATURES|VIDEO LABELS");
@@ -263,6 +265,12 @@ int cmd_train(const Args& a) {
   if (a.has("--folds")) search.folds = static_cast<int>(parse_double("--folds", a.get("--folds")));
   if (a.has("--threads")) search.threads = static_cast<int>(parse_double("--threads", a.get("--threads")));
   if (search.folds < 2) throw UsageError("--folds must be 2 or more");
+  // Consecutive video frames are nearly alike, and libsvm's training time grows about with the
+  // square of the sample count: every Nth frame keeps most of the information for a fraction of the time.
+  const int every = a.has("--every") ? static_cast<int>(parse_double("--every", a.get("--every"))) : 1;
+  const int grid_every = a.has("--grid-every") ? static_cast<int>(parse_double("--grid-every", a.get("--grid-every"))) : 1;
+  if (every < 1 || grid_every < 1) throw UsageError("--every and --grid-every must be 1 or more");
+  if (a.has("--grid-every") && !search.enabled) throw UsageError("--grid-every needs --grid-search");
 
   const ExtractionParams wanted = extraction_params(a, ExtractionParams::for_preset(Preset::Default));
   const GridParams grid;
@@ -290,7 +298,18 @@ int cmd_train(const Args& a) {
     params = ff.params;
     have_params = true;
     auto s = make_samples(ff, labels, grid);
-    if (!a.has("--quiet")) std::printf("%s: %zu labelled processed frames\n", source.c_str(), s.size());
+    const size_t labelled = s.size();
+    if (every > 1) {
+      std::vector<TrainingSample> kept;
+      for (size_t i = 0; i < s.size(); i += every) kept.push_back(std::move(s[i]));
+      s = std::move(kept);
+    }
+    if (!a.has("--quiet")) {
+      if (every > 1)
+        std::printf("%s: %zu labelled processed frames, %zu kept (every %d)\n", source.c_str(), labelled, s.size(), every);
+      else
+        std::printf("%s: %zu labelled processed frames\n", source.c_str(), s.size());
+    }
     samples.insert(samples.end(), std::make_move_iterator(s.begin()), std::make_move_iterator(s.end()));
   }
   const bool quiet = a.has("--quiet"), verbose = a.has("--verbose");
@@ -300,6 +319,7 @@ int cmd_train(const Args& a) {
     const bool ours = line.rfind("grid search", 0) == 0 || line.rfind("training ", 0) == 0;
     if (!quiet && (ours || verbose)) std::fprintf(stderr, "%s", line.c_str());
   };
+  search.subsample = grid_every;
   WristModel model = train_model(samples, params, grid, svm, search, log, &report);
   model.info = a.get("--info", "trained by sasl train on " + std::to_string(samples.size()) + " frames");
   model.save(a.get("--out"));

@@ -326,7 +326,18 @@ WristResult train_wrist(const TrainingRows& data, const std::vector<double>& lab
   const svm_problem prob{static_cast<int>(y.size()), y.data(), x.data()};
 
   if (search.enabled) {
-    const SearchResult best = grid_search(data, labels, svm, search, wrist, log);
+    TrainingRows subset_rows{data.nodes, {}};
+    std::vector<double> subset_labels;
+    const size_t step = static_cast<size_t>(std::max(1, search.subsample));
+    for (size_t i = 0; i < labels.size(); i += step) {
+      subset_rows.rows.push_back(data.rows[i]);
+      subset_labels.push_back(labels[i]);
+    }
+    if (step > 1 && log)
+      log(std::string("grid search, ") + wrist + " wrist: on every " + std::to_string(step) + "th sample, " +
+          std::to_string(subset_labels.size()) + " of " + std::to_string(labels.size()) + "\n");
+    const SearchResult best = step > 1 ? grid_search(subset_rows, subset_labels, svm, search, wrist, log)
+                                       : grid_search(data, labels, svm, search, wrist, log);
     r.params.C = std::exp2(best.log2c);
     r.params.gamma = std::exp2(best.log2g);
     r.cv_accuracy = best.accuracy;

@@ -30,6 +30,9 @@ struct GridSearch {
   double log2g_begin = 3, log2g_end = -15, log2g_step = -2;
   int folds = 5;
   int threads = 0;  // 0 = all cores
+  // Search on every Nth training sample only (1 = all); the final fit uses every sample. Training
+  // time grows about with the square of the sample count, and consecutive frames are nearly alike.
+  int subsample = 1;
 };
 
 struct WristPrediction {
@@ -75,14 +78,20 @@ class WristModel {
 class Classifier {
  public:
   virtual ~Classifier() = default;
-  virtual std::string name() const = 0;  // for reports: "libsvm (CPU)", "GPU SVM (...)"
+  virtual std::string name() const = 0;  // for reports: "batched SVM (CPU)", "libsvm (CPU)", "GPU SVM (...)"
   // features: n rows of feature_size() floats each (feature_vector(): [0,1], row-major). Returns n
   // predictions. Throws sasl::Error (a cell outside the grid, a model without SVMs, a device error).
   virtual std::vector<WristPrediction> predict(const float* features, int n, bool with_probabilities) = 0;
 };
 
-// libsvm on the host, through WristModel::predict row by row. The model must outlive it.
+// The host classifier (the CPU backend's): both SVMs evaluated for a batch of rows at once with a
+// sparse kernel product, libsvm's cells on every row (rows too close to call go to libsvm itself)
+// and libsvm's probabilities to rounding (native/src/batched_svm.hpp). The model must outlive it.
 std::unique_ptr<Classifier> make_cpu_classifier(const WristModel& model);
+
+// libsvm itself, through WristModel::predict row by row: the reference the host classifier is
+// tested and benchmarked against. The model must outlive it.
+std::unique_ptr<Classifier> make_libsvm_classifier(const WristModel& model);
 
 // One labelled frame for training: features (0..255, feature_height x feature_width) and cells.
 struct TrainingSample {
