@@ -44,8 +44,18 @@ py::dict to_python(const AnalysisResult& r, const WristModel* model, bool with_f
     const cv::Rect b = f.face_found ? f.face : cv::Rect(-1, -1, 0, 0);
     fm(i, 0) = b.x, fm(i, 1) = b.y, fm(i, 2) = b.width, fm(i, 3) = b.height;
   }
+  // The face box each frame was processed with (FrameFeatures::face_used: the detected one, or the
+  // last one found when face_reuse_last is on): what training turns label pixels into cells with.
+  py::array_t<int32_t> faces_used({n, py::ssize_t(4)});
+  auto um = faces_used.mutable_unchecked<2>();
+  for (py::ssize_t i = 0; i < n; ++i) {
+    const cv::Rect& u = r.frames[i].features.face_used;
+    const cv::Rect b = u.area() > 0 ? u : cv::Rect(-1, -1, 0, 0);
+    um(i, 0) = b.x, um(i, 1) = b.y, um(i, 2) = b.width, um(i, 3) = b.height;
+  }
   py::dict d;
   d["frame_count"] = r.frames.size();
+  d["faces_used"] = faces_used;
   d["fps"] = r.fps;
   d["width"] = r.size.width;
   d["height"] = r.size.height;
