@@ -5,7 +5,7 @@ from . import bridge, properties
 from .core import preview
 
 GROUPS = [("face", "Face detection"), ("skin", "Skin"), ("motion", "Motion"), ("gate", "Motion gate"),
-          ("morphology", "Morphology"), ("features", "Alignment and features")]
+          ("morphology", "Morphology"), ("features", "Alignment and features"), ("speed", "Speed")]
 
 
 class SidebarPanel:

@@ -302,8 +302,8 @@ class CudaStages final : public pipeline::FrameStages {
     if (plan.nose.area() > 0) cv::cvtColor(bgr(plan.nose), patch_hsv, cv::COLOR_BGR2HSV);
     const std::array<uint8_t, 256> table = stages::skin_hue_table(patch_hsv, p_);
     std::memcpy(s.h_params_b.get()->hue_table, table.data(), table.size());
-    s.h_params_b.get()->shift_x = plan.shift.x;
-    s.h_params_b.get()->shift_y = plan.shift.y;
+    s.h_params_b.get()->shift_x = p_.grid_features ? 0 : plan.shift.x;  // grid features: no alignment shift
+    s.h_params_b.get()->shift_y = p_.grid_features ? 0 : plan.shift.y;
 
     set_sides(std::max(plan.fill_side, 1), px::composed_erode_side(plan.erode_side, plan.open_side),
               px::composed_dilate_side(plan.open_side, plan.dilate_side));
@@ -384,7 +384,9 @@ class CudaStages final : public pipeline::FrameStages {
     if (!capture_.get()) capture_.create();
     const px::HsvTables t = hsv_tables();
     tables_.allocate(512);
-    SASL_CUDA_CHECK(cudaMemcpy(tables_.get(), &t, sizeof(t), cudaMemcpyHostToDevice));
+    // On stream_a_, which is synchronised below. (A plain cudaMemcpy from pageable memory may return
+    // before its DMA has finished, and the non-blocking streams do not wait for the legacy stream.)
+    SASL_CUDA_CHECK(cudaMemcpyAsync(tables_.get(), &t, sizeof(t), cudaMemcpyHostToDevice, stream_a_.get()));
     static_assert(sizeof(px::HsvTables) == 512 * sizeof(int), "HSV tables layout");
     if (p_.motion == MotionMethod::Mog2) {
       const size_t m = px::kMog2Mixtures;
@@ -400,7 +402,9 @@ class CudaStages final : public pipeline::FrameStages {
       ring_.allocate(static_cast<size_t>(p_.diff_span) * n_);
       ring_.zero(stream_a_.get());
     }
-    block_mean_ = stages::area_resize_is_block_mean(size_, p_.feature_width, p_.feature_height, block_x_, block_y_);
+    // Grid features crop a face-sized region: resized on the host from the downloaded mask, as the CPU does.
+    block_mean_ = !p_.grid_features &&
+                  stages::area_resize_is_block_mean(size_, p_.feature_width, p_.feature_height, block_x_, block_y_);
     if (block_mean_) inv_area_ = 1.f / static_cast<float>(block_x_ * block_y_);
     stream_a_.sync();
   }
@@ -551,17 +555,21 @@ class CudaStages final : public pipeline::FrameStages {
     return t;
   }
 
-  // Phase B is done: fill in its results. Returns the features image.
+  // Phase B is done: fill in its results. Returns the features image. A frame that is not
+  // processed ran phase B for its stage images only: its results stay as they are (cleaned_pixels
+  // 0), as on the CPU, so that they never depend on whether stage images were asked for.
   cv::Mat complete(Slot& s) {
     FrameFeatures& out = *s.pending;
     s.pending = nullptr;
-    out.cleaned_pixels = static_cast<int>(*s.h_count_b.get());
+    if (s.processed) out.cleaned_pixels = static_cast<int>(*s.h_count_b.get());
     cv::Mat features;
     if (block_mean_) {
       features = cv::Mat(p_.feature_height, p_.feature_width, CV_8U, s.h_features.get()).clone();
     } else {
-      // OpenCV's general area weights: resize the downloaded mask on the host, as the CPU does.
-      features = stages::area_resize(cv::Mat(size_, CV_8U, s.h_cleaned.get()), p_.feature_width, p_.feature_height);
+      // OpenCV's general area weights (or the grid's region): resize the downloaded mask on the
+      // host, as the CPU does (the mask is not shifted then, see masks()).
+      cv::Mat cleaned(size_, CV_8U, s.h_cleaned.get());
+      features = stages::feature_image(cleaned, out.face_used, {0, 0}, p_);
     }
     if (s.processed) out.features = features;
     return features;
@@ -626,6 +634,10 @@ class CudaBackend final : public Backend {
 
 // ---------------------------------------------------------------------------------------------
 // Single kernels for the tests
+//
+// Every copy and kernel goes on the one test stream, in order. (A plain cudaMemcpy from pageable
+// host memory may return before its DMA to the device has finished, and a kernel on a
+// cudaStreamNonBlocking stream does not wait for it: a kernel could read a half-uploaded image.)
 
 struct TestStream {
   explicit TestStream(int device) {
@@ -636,8 +648,14 @@ struct TestStream {
 };
 
 template <typename T>
-void upload(DeviceArray<T>& d, const void* src, size_t bytes) {
-  SASL_CUDA_CHECK(cudaMemcpy(d.get(), src, bytes, cudaMemcpyHostToDevice));
+void upload(DeviceArray<T>& d, const void* src, size_t bytes, cudaStream_t stream) {
+  SASL_CUDA_CHECK(cudaMemcpyAsync(d.get(), src, bytes, cudaMemcpyHostToDevice, stream));
+}
+
+// Waits for everything before it on the stream, then copies (and waits for the copy).
+void download_to(void* dst, const void* src, size_t bytes, cudaStream_t stream) {
+  SASL_CUDA_CHECK(cudaMemcpyAsync(dst, src, bytes, cudaMemcpyDeviceToHost, stream));
+  SASL_CUDA_CHECK(cudaStreamSynchronize(stream));
 }
 
 }  // namespace
@@ -661,14 +679,13 @@ void colour(const cv::Mat& bgr_in, cv::Mat& grey, cv::Mat& hsv, int device) {
   d_hsv.allocate(3 * n);
   d_tables.allocate(512);
   const px::HsvTables t = hsv_tables();
-  upload(d_tables, &t, sizeof(t));
-  upload(d_bgr, bgr.data, 3 * n);
+  upload(d_tables, &t, sizeof(t), ts.s.get());
+  upload(d_bgr, bgr.data, 3 * n, ts.s.get());
   launch_colour_check(d_bgr.get(), d_grey.get(), d_hsv.get(), d_tables.get(), static_cast<int>(n), ts.s.get());
-  ts.s.sync();
   grey.create(bgr.size(), CV_8U);
   hsv.create(bgr.size(), CV_8UC3);
-  SASL_CUDA_CHECK(cudaMemcpy(grey.data, d_grey.get(), n, cudaMemcpyDeviceToHost));
-  SASL_CUDA_CHECK(cudaMemcpy(hsv.data, d_hsv.get(), 3 * n, cudaMemcpyDeviceToHost));
+  download_to(grey.data, d_grey.get(), n, ts.s.get());
+  download_to(hsv.data, d_hsv.get(), 3 * n, ts.s.get());
 }
 
 cv::Mat erode_dilate(const cv::Mat& mask_in, int erode_side, int dilate_side, int device) {
@@ -681,7 +698,7 @@ cv::Mat erode_dilate(const cv::Mat& mask_in, int erode_side, int dilate_side, in
   a.allocate(n);
   b.allocate(n);
   c.allocate(n);
-  upload(a, mask.data, n);
+  upload(a, mask.data, n, ts.s.get());
   const int max_k = std::max(erode_side, dilate_side);
   check_morph_rows(w, max_k, device);
   const int tw = prepare_morph_cols(h, max_k, device);
@@ -689,9 +706,8 @@ cv::Mat erode_dilate(const cv::Mat& mask_in, int erode_side, int dilate_side, in
   launch_morph_cols(b.get(), c.get(), w, h, erode_side, false, ColumnEpilogue{}, tw, ts.s.get());
   launch_morph_rows(c.get(), b.get(), w, h, dilate_side, true, ts.s.get());
   launch_morph_cols(b.get(), a.get(), w, h, dilate_side, true, ColumnEpilogue{}, tw, ts.s.get());
-  ts.s.sync();
   cv::Mat out(mask.size(), CV_8U);
-  SASL_CUDA_CHECK(cudaMemcpy(out.data, a.get(), n, cudaMemcpyDeviceToHost));
+  download_to(out.data, a.get(), n, ts.s.get());
   return out;
 }
 
@@ -705,12 +721,11 @@ cv::Mat area_resize(const cv::Mat& img_in, int width, int height, int device) {
   DeviceArray<uint8_t> d_in, d_out;
   d_in.allocate(img.total());
   d_out.allocate(static_cast<size_t>(width) * height);
-  upload(d_in, img.data, img.total());
+  upload(d_in, img.data, img.total(), ts.s.get());
   launch_area_resize(d_in.get(), img.cols, d_out.get(), width, height, bx, by, 1.f / static_cast<float>(bx * by),
                      ts.s.get());
-  ts.s.sync();
   cv::Mat out(height, width, CV_8U);
-  SASL_CUDA_CHECK(cudaMemcpy(out.data, d_out.get(), out.total(), cudaMemcpyDeviceToHost));
+  download_to(out.data, d_out.get(), out.total(), ts.s.get());
   return out;
 }
 

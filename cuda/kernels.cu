@@ -170,12 +170,7 @@ __global__ void area_resize_kernel(const uint8_t* __restrict__ in, int width, ui
                                    int out_h, int bx, int by, float inv_area) {
   const int ox = blockIdx.x * blockDim.x + threadIdx.x, oy = blockIdx.y * blockDim.y + threadIdx.y;
   if (ox >= out_w || oy >= out_h) return;
-  int sum = 0;
-  for (int y = 0; y < by; ++y) {
-    const uint8_t* row = in + static_cast<size_t>(oy * by + y) * width + ox * bx;
-    for (int x = 0; x < bx; ++x) sum += row[x];
-  }
-  out[oy * out_w + ox] = px::area_mean(sum, inv_area);
+  out[oy * out_w + ox] = px::block_mean(in, static_cast<size_t>(width), ox, oy, bx, by, inv_area);
 }
 
 __global__ void skin_mask_kernel(const uint8_t* __restrict__ bgr, const FrameParamsB* __restrict__ fp, SkinTest t,

@@ -18,6 +18,7 @@
 // No CUDA or OpenCV headers.
 #pragma once
 #include "rounded_math.hpp"
+#include <cstddef>
 #include <cstdint>
 
 #if defined(__CUDACC__)
@@ -229,7 +230,22 @@ SASL_PX_HD uint8_t mog2_apply(const float data[3], float weight[kMog2Mixtures], 
 // INTER_AREA, integer ratio (the "fast" area path when both ratios are integers): the block sum
 // times the float 1.f / area, rounded with cvRound and saturated. OpenCV's 2x2 case goes through a
 // SIMD routine that rounds (sum + 2) >> 2 instead; the backend does not use this function for it.
+// (OpenCV 4.6 resizeAreaFast_Invoker, scalar loop: WT sum = int; D[dx] = saturate_cast<uchar>(sum * scale)
+// with float scale = 1.f / area.)
 SASL_PX_HD uint8_t area_mean(int sum, float inv_area) { return sat_u8(round_even(fmul(static_cast<float>(sum), inv_area))); }
+
+// One output pixel (ox, oy) of that resize: the block_x x block_y block at (ox * block_x, oy * block_y)
+// of an 8-bit image with `step` bytes a row, summed in int (at most 255 * area: no overflow below
+// 8 million pixels a block), then area_mean. The kernel and the host reference both call this.
+SASL_PX_HD uint8_t block_mean(const uint8_t* in, size_t step, int ox, int oy, int block_x, int block_y,
+                              float inv_area) {
+  int sum = 0;
+  for (int y = 0; y < block_y; ++y) {
+    const uint8_t* row = in + static_cast<size_t>(oy * block_y + y) * step + static_cast<size_t>(ox) * block_x;
+    for (int x = 0; x < block_x; ++x) sum += row[x];
+  }
+  return area_mean(sum, inv_area);
+}
 
 // ---------------------------------------------------------------------------------------------
 // Running min / max over windows of k = 2r + 1 values along a line of n values (van Herk /

@@ -2,9 +2,17 @@ add_library(sasl_core STATIC
   src/params.cpp
   src/grid.cpp
   src/model.cpp
+  src/svm_ovo.cpp
+  src/batched_svm.cpp
   src/train.cpp
+  src/grid_search.cpp
   src/video.cpp
   src/pipeline.cpp
+  src/cascade_scan.cpp
+  src/face_tracker.cpp
+  src/fused_pixels.cpp
+  src/task_pool.cpp
+  src/cpu_fast.cpp
   src/cpu_backend.cpp
   src/backends.cpp
   src/analysis.cpp
@@ -15,6 +23,16 @@ target_include_directories(sasl_core PUBLIC include ${LIBSVM_INCLUDE_DIR})
 target_link_libraries(sasl_core PUBLIC ${OpenCV_LIBS} ${LIBSVM_LIBRARY} Threads::Threads)
 target_compile_definitions(sasl_core PRIVATE SASL_DEFAULT_CASCADE="${SASL_DEFAULT_CASCADE}")
 target_compile_options(sasl_core PRIVATE -Wall -Wextra)
+# libsvm's arithmetic, operation by operation: no fused multiply-add (with -march=native or the like,
+# GCC would otherwise contract a * b + c), since these files must round as libsvm does.
+set_source_files_properties(src/svm_ovo.cpp src/batched_svm.cpp src/grid_search.cpp PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
+# The host cascade scan rounds every float operation on its own, as OpenCV's build does: no
+# contraction of multiply-add (the window evaluation is shared with the GPU kernel, see
+# cuda/face_cascade.hpp).
+set_source_files_properties(src/cascade_scan.cpp PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
+# The fused per-pixel loops: GCC if-converts (and so vectorises) the colour loop only when it may
+# assume float division does not trap, which it never does there (divisors 1..255); no result changes.
+set_source_files_properties(src/fused_pixels.cpp PROPERTIES COMPILE_OPTIONS -fno-trapping-math)
 if(SASL_HAVE_CUDA)
   target_compile_definitions(sasl_core PRIVATE SASL_HAVE_CUDA=1)
   target_link_libraries(sasl_core PUBLIC sasl_cuda)

@@ -6,6 +6,8 @@ include(GoogleTest)
 file(GLOB SASL_UNIT_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cpp/*.cpp)
 add_executable(sasl_unit_tests ${SASL_UNIT_TEST_SOURCES})
 target_link_libraries(sasl_unit_tests PRIVATE sasl_core GTest::gtest_main)
+# Some tests look at the core's private parts (the batched SVM, the grid search's pieces).
+target_include_directories(sasl_unit_tests PRIVATE ${PROJECT_SOURCE_DIR}/native/src)
 
 # scikit-image's astronaut photograph (Debian python3-skimage) gives the face-detection tests a real
 # face; they skip when it is missing (then the path is empty).
@@ -31,7 +33,8 @@ endif()
 target_compile_definitions(sasl_unit_tests PRIVATE
   SASL_SOURCE_DIR="${PROJECT_SOURCE_DIR}"  # for tests that read files of the source tree
   SASL_SHARED_DIR="${SASL_SHARED}"
-  SASL_ASTRONAUT_PNG="${SASL_ASTRONAUT_PNG}")
+  SASL_ASTRONAUT_PNG="${SASL_ASTRONAUT_PNG}"
+  SASL_TEST_CASCADE="${SASL_DEFAULT_CASCADE}")  # the face cascade the library uses by default
 
 # CUDA tests: test_cuda_reference.cpp checks the kernels' per-pixel code on the host (every build);
 # test_cuda_equivalence.cpp compares the CUDA backend with the CPU one and skips without a device.

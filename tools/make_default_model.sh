@@ -1,34 +1,70 @@
 #!/usr/bin/env bash
-# Rebuilds the provisional default model, models/default.saslmodel, from procedurally generated
-# clips (tools/make_procedural_clip.py): several seeds, backgrounds, shirts, sleeves and sizes,
-# extracted with the `default` preset, then both wrist SVMs trained with a cross-validated grid
-# search around the thesis's C and gamma. About 2 minutes on a 2-core machine.
-# Usage: tools/make_default_model.sh [OUT.saslmodel]   (needs build/bin/sasl)
+# Trains a wrist model on the training subjects of the synthetic corpus (corpus/make_corpus.py):
+# extracts the features of every training video with the preset (in parallel; features already
+# extracted are reused), then trains both wrist SVMs with a cross-validated grid search over C and
+# gamma on a subset of the frames and the final fit on every kept frame. The held-out subjects
+# (corpus/subjects.py) are never read.
+#
+#   tools/make_default_model.sh [--corpus out/corpus] [--preset default] [--out models/default.saslmodel]
+#                               [--every 2] [--grid-every 4] [--log2c 3,11,2] [--log2g -15,-9,2]
+#                               [--folds 3] [--jobs N] [--features out/features]
+#
+# Needs build/bin/sasl (or $SASL_BIN) and a rendered corpus with its index.csv. Running time on the
+# 2-core development machine: see README.md ("Data the project generates").
 set -euo pipefail
 cd "$(dirname "$0")/.."
-out=${1:-models/default.saslmodel}
-sasl=build/bin/sasl
-[ -x "$sasl" ] || { echo "make_default_model: build first (cmake --build build)" >&2; exit 1; }
-work=$(mktemp -d); trap 'rm -rf "$work"' EXIT
-clips=(
-  "101 --background plain --shirt navy --sleeves short"
-  "102 --background textured --shirt maroon --sleeves bare"
-  "103 --background plain --shirt black --sleeves short --speed 1.3"
-  "104 --background textured --shirt #305030 --sleeves bare --speed 0.8"
-  "105 --background plain --shirt navy --sleeves bare --width 320 --height 240"
-)
-data=()
-for spec in "${clips[@]}"; do
-  set -- $spec
-  seed=$1; shift
-  echo "clip seed $seed: $*"
-  /usr/bin/python3 tools/make_procedural_clip.py --seed "$seed" --frames 400 "$@" --quiet \
-    --out "$work/c$seed.mp4" --labels "$work/c$seed.csv"
-  "$sasl" extract "$work/c$seed.mp4" --preset default --out "$work/c$seed.saslfeat" --quiet
-  data+=(--data "$work/c$seed.saslfeat" "$work/c$seed.csv")
+corpus=out/corpus preset=default out="" every=2 grid_every=4 log2c=3,11,2 log2g=-15,-9,2 folds=3
+jobs=$(nproc) features=out/features
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --corpus) corpus=$2 ;; --preset) preset=$2 ;; --out) out=$2 ;; --every) every=$2 ;;
+    --grid-every) grid_every=$2 ;; --log2c) log2c=$2 ;; --log2g) log2g=$2 ;; --folds) folds=$2 ;;
+    --jobs) jobs=$2 ;; --features) features=$2 ;;
+    -h|--help) sed -n 2,13p "$0"; exit 0 ;;
+    *) echo "make_default_model: unknown option $1 (see --help)" >&2; exit 2 ;;
+  esac
+  shift 2
 done
+# The shipped model is the default preset's; the others are for the accuracy comparison.
+if [ -z "$out" ]; then
+  if [ "$preset" = default ]; then out=models/default.saslmodel; else out=out/models/$preset.saslmodel; fi
+fi
+mkdir -p "$(dirname "$out")"
+sasl=${SASL_BIN:-build/bin/sasl}
+[ -x "$sasl" ] || { echo "make_default_model: build first (cmake --build build), or set SASL_BIN" >&2; exit 1; }
+[ -f "$corpus/index.csv" ] || { echo "make_default_model: no $corpus/index.csv (render the corpus: corpus/README.md)" >&2; exit 1; }
+
+featdir=$features/$preset
+mkdir -p "$featdir"
+# Training videos only, as "video labels" per line.
+list=$(/usr/bin/python3 - "$corpus" <<'EOF'
+import csv, os, sys
+corpus = sys.argv[1]
+with open(os.path.join(corpus, "index.csv"), newline="") as f:
+    for row in csv.DictReader(f):
+        if row["split"] == "train":
+            print(os.path.join(corpus, row["video"]), os.path.join(corpus, row["labels"]))
+EOF
+)
+count=$(printf '%s\n' "$list" | grep -c . || true)
+[ "$count" -gt 0 ] || { echo "make_default_model: $corpus/index.csv lists no training videos" >&2; exit 1; }
+echo "make_default_model: $count training videos, preset $preset, features in $featdir"
+
 start=$(date +%s)
-"$sasl" train "${data[@]}" --out "$out" --grid-search --log2c 5,11,3 --log2g -13,-7,3 --folds 3 \
-  --info "provisional default model: 5 procedural clips (tools/make_default_model.sh), preset default" \
-  2>&1
-echo "trained in $(( $(date +%s) - start )) s; $(du -h "$out" | cut -f1) $out"
+export sasl featdir preset
+printf '%s\n' "$list" | cut -d' ' -f1 | xargs -P "$jobs" -I{} sh -c '
+  f="$featdir/$(basename "{}" .mp4).saslfeat"
+  [ -s "$f" ] || "$sasl" extract "{}" --preset "$preset" --out "$f" --quiet || { echo "extract failed: {}" >&2; exit 255; }'
+extracted=$(date +%s)
+echo "make_default_model: features extracted in $((extracted - start)) s"
+
+data=()
+while read -r video labels; do
+  data+=(--data "$featdir/$(basename "$video" .mp4).saslfeat" "$labels")
+done <<< "$list"
+"$sasl" train "${data[@]}" --out "$out" --every "$every" --grid-search --grid-every "$grid_every" \
+    --log2c "$log2c" --log2g "$log2g" --folds "$folds" \
+    --info "corpus model: $count training videos of $corpus (tools/make_default_model.sh), preset $preset, every $every frames, grid search on every $grid_every, $folds folds" \
+    | grep -v 'labelled processed frames' || { echo "make_default_model: training failed" >&2; exit 1; }
+done_at=$(date +%s)
+echo "make_default_model: trained in $((done_at - extracted)) s (extraction $((extracted - start)) s); $(du -h "$out" | cut -f1) $out"

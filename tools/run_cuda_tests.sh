@@ -10,14 +10,18 @@
 #    Backends, CudaClassifier), whose [cuda-vs-cpu] lines are the per clip / preset / mode summary
 #    and [cuda-classifier] lines the GPU SVM's share of the CPU's cells;
 # 3. `sasl extract` with --backend cpu and --backend cuda on the real clips (.y4m), every preset,
-#    and cmp of the two .saslfeat files (they must be byte-identical);
+#    and cmp of the two .saslfeat files (they must be byte-identical; where they are not, the first
+#    differing per-frame lines are shown); this runs whatever step 2 gave;
 # 4. with --sanitize: compute-sanitizer memcheck, racecheck and initcheck on the kernel tests and
 #    a short end-to-end test (a few minutes);
 # with --gpu-faces, also CudaEquivalence.GpuFaceDetector: the whole pipeline with the GPU cascade
 # (cuda/face_detect.cu, CudaOptions::gpu_faces) against the CPU.
 # Logs go to $OUT (or /tmp/sasl_cuda_tests). Exit status: 0 when everything passed.
+# SASL_SOURCE_DIR is exported as this checkout, so the test binary finds models/ and
+# tests/data/generated here rather than under the folder it was built in.
 set -uo pipefail
 cd "$(dirname "$0")/.."
+export SASL_SOURCE_DIR=$PWD
 build=build
 sanitize=0
 gpu_faces=0
@@ -47,31 +51,38 @@ grep -E '^\[(cuda|cuda-vs-cpu|cuda-classifier|mog2 port)\]' "$logs/gtest.log"
 grep -E '^\[  (PASSED|FAILED|SKIPPED) |Failure' "$logs/gtest.log"
 
 echo "== sasl extract, cpu against cuda"
+# Runs whether or not the GoogleTest step passed (its own failures count on their own).
+# The per-frame lines of a .saslfeat: frame, face, face used, moving, processed, cleaned, has.
+frame_lines() { grep -a -E '^[0-9]+ [01]( -?[0-9]+){8} [0-9]+ [01] [0-9]+ [01]$' "$1"; }
 if ! "$bin/sasl" info | grep -q '^backends:.*cuda'; then
   echo "no usable CUDA device: skipped"
   status=1
-fi
-tmp=$(mktemp -d)
-for gz in "$data"/real_*.y4m.gz; do
-  [ "$status" = 0 ] || break
-  [ -e "$gz" ] || { echo "no $data/real_*.y4m.gz (tools/make_cuda_test_data.sh)"; status=1; break; }
-  clip=$(basename "$gz" .y4m.gz)
-  gunzip -c "$gz" > "$tmp/$clip.y4m"
-  for preset in default mod orig; do
-    rm -f "$tmp/cpu.saslfeat" "$tmp/cuda.saslfeat"
-    "$bin/sasl" extract "$tmp/$clip.y4m" --preset $preset "${cascade[@]}" --out "$tmp/cpu.saslfeat" --quiet || status=1
-    "$bin/sasl" extract "$tmp/$clip.y4m" --preset $preset "${cascade[@]}" --backend cuda --out "$tmp/cuda.saslfeat" \
-        > "$logs/extract_${clip}_$preset.txt" 2>&1 || { status=1; cat "$logs/extract_${clip}_$preset.txt"; }
-    if cmp -s "$tmp/cpu.saslfeat" "$tmp/cuda.saslfeat"; then
-      echo "$clip $preset: .saslfeat identical ($(sed -n 3p "$logs/extract_${clip}_$preset.txt" | sed 's/^ *//'))"
-    else
-      echo "$clip $preset: .saslfeat DIFFER"
-      status=1
-    fi
+else
+  tmp=$(mktemp -d)
+  for gz in "$data"/real_*.y4m.gz; do
+    [ -e "$gz" ] || { echo "no $data/real_*.y4m.gz (tools/make_cuda_test_data.sh)"; status=1; break; }
+    clip=$(basename "$gz" .y4m.gz)
+    gunzip -c "$gz" > "$tmp/$clip.y4m"
+    for preset in default mod orig; do
+      rm -f "$tmp/cpu.saslfeat" "$tmp/cuda.saslfeat"
+      "$bin/sasl" extract "$tmp/$clip.y4m" --preset $preset "${cascade[@]}" --out "$tmp/cpu.saslfeat" --quiet || status=1
+      "$bin/sasl" extract "$tmp/$clip.y4m" --preset $preset "${cascade[@]}" --backend cuda --out "$tmp/cuda.saslfeat" \
+          > "$logs/extract_${clip}_$preset.txt" 2>&1 || { status=1; cat "$logs/extract_${clip}_$preset.txt"; }
+      if cmp -s "$tmp/cpu.saslfeat" "$tmp/cuda.saslfeat"; then
+        echo "$clip $preset: .saslfeat identical ($(sed -n 3p "$logs/extract_${clip}_$preset.txt" | sed 's/^ *//'))"
+      else
+        echo "$clip $preset: .saslfeat DIFFER ($(cmp "$tmp/cpu.saslfeat" "$tmp/cuda.saslfeat" 2>&1 | sed 's/^.*differ: //'))"
+        status=1
+        # The frames whose counts or flags differ (first 10), '<' cpu, '>' cuda; features bytes are not shown.
+        diff <(frame_lines "$tmp/cpu.saslfeat") <(frame_lines "$tmp/cuda.saslfeat") | grep -E '^[<>]' | head -n 20
+        cp "$tmp/cpu.saslfeat" "$logs/${clip}_${preset}_cpu.saslfeat"
+        cp "$tmp/cuda.saslfeat" "$logs/${clip}_${preset}_cuda.saslfeat"
+      fi
+    done
+    rm -f "$tmp/$clip.y4m"
   done
-  rm -f "$tmp/$clip.y4m"
-done
-rm -rf "$tmp"
+  rm -rf "$tmp"
+fi
 
 if [ "$sanitize" = 1 ]; then
   sanitizer=${CUDA_HOME:-/usr/local/cuda}/bin/compute-sanitizer

@@ -10,6 +10,7 @@
 #include <cstring>
 #include <iostream>
 #include <map>
+#include <set>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -20,6 +21,7 @@
 #include "sasl/bench.hpp"
 #include "sasl/error.hpp"
 #include "sasl/extract.hpp"
+#include "sasl/grid_search.hpp"
 #include "sasl/model.hpp"
 #include "sasl/version.hpp"
 
@@ -39,6 +41,9 @@ commands:
                                  each stage as PNG
   train --data FEATURES|VIDEO LABELS [--data ...] --out MODEL
                                  train both wrist SVMs; --grid-search for C and gamma
+  grid-search --libsvm FILE | --data FEATURES|VIDEO LABELS [--data ...] [--wrist right|left]
+                                 one SVM's cross-validated search over C and gamma, grid.py's
+                                 jobs, folds and choice (faster: the kernel shared per gamma)
   predict VIDEO --model MODEL --out PRED.csv
                                  predict the wrist cells of every frame
   bench VIDEO...                 per-stage frames per second (thesis Table 5.3), end-to-end mean and
@@ -49,7 +54,9 @@ commands:
 
 common options:
   --preset default|mod|orig      extraction preset (predict: the model's unless given)
-  --set NAME=VALUE               override one parameter (repeatable; see `sasl params`)
+  --set NAME=VALUE               override one parameter (repeatable; see `sasl params`); e.g.
+                                 --set plain=true for the plain per-frame OpenCV pipeline (no face
+                                 tracking, fused passes or parallel frames), --set threads=1
   --backend cpu|cuda             compute backend (default cpu)
   --preload                      read every frame into memory first (the thesis's timing mode)
   --quiet                        no summary or progress
@@ -62,7 +69,8 @@ bench options:
   --repeat N                     runs per video and preset, figures are medians (default 3)
   --batch N                      frames per extraction call at most (0: the backend's; 1: frame by frame)
   --model M                      time the SVM stage too and compare with libsvm's svm_predict
-  --no-baselines                 skip the SVM path comparison
+  --no-baselines                 skip the baselines: the SVM path comparison and the runs through the
+                                 plain per-frame pipeline (--set plain=true) printed beside ours
   --json FILE                    also write every figure as JSON (temporary file, then rename)
 
 train options:
@@ -74,6 +82,12 @@ train options:
   --no-probability               skip libsvm's probability model (faster training)
   --info TEXT                    free text stored in the model
   --verbose                      also show libsvm's own output
+
+grid-search options (and --log2c, --log2g, --folds, --threads, --every as for train):
+  --kernel auto|rbf              auto: the kernel precomputed per gamma while it fits in 2 GiB
+                                 (32 bytes x samples^2), else libsvm's own RBF kernel; rbf: always
+  --write-libsvm FILE            also write the data searched on as libsvm text (svm-train and
+                                 grid.py read back exactly these values); --no-search: only that
 )";
 
 struct Args {
@@ -93,7 +107,7 @@ struct Args {
 };
 
 const std::vector<std::string> kFlags = {"--preload", "--stream", "--quiet", "--verbose", "--grid-search", "--no-probability",
-                                         "--no-baselines", "--help"};
+                                         "--no-baselines", "--no-search", "--help"};
 
 Args parse_args(int argc, char** argv) {
   Args a;
@@ -245,38 +259,14 @@ int cmd_extract(const Args& a) {
   return 0;
 }
 
-int cmd_train(const Args& a) {
-  check_options(a, {"--data", "--out", "--preset", "--set", "--backend", "--preload", "--quiet", "--C", "--gamma",
-                    "--grid-search", "--log2c", "--log2g", "--folds", "--threads", "--no-probability", "--info",
-                    "--verbose", "--every", "--grid-every"});
-  if (!a.positional.empty()) throw UsageError("sasl train takes its inputs as --data FEATURES|VIDEO LABELS");
+// The labelled processed frames of every --data FEATURES|VIDEO LABELS pair (every Nth of each),
+// and the extraction settings they share (train, grid-search).
+std::vector<TrainingSample> load_samples(const Args& a, int every, const GridParams& grid, ExtractionParams& params) {
   const auto data = a.all("--data");
-  if (data.empty()) throw UsageError("sasl train needs at least one --data FEATURES|VIDEO LABELS");
-  if (!a.has("--out")) throw UsageError("sasl train needs --out MODEL");
-
-  SvmParams svm;
-  if (a.has("--C")) svm.C = parse_double("--C", a.get("--C"));
-  if (a.has("--gamma")) svm.gamma = parse_double("--gamma", a.get("--gamma"));
-  svm.probability = !a.has("--no-probability");
-  GridSearch search;
-  search.enabled = a.has("--grid-search");
-  if (a.has("--log2c")) parse_range("--log2c", a.get("--log2c"), search.log2c_begin, search.log2c_end, search.log2c_step);
-  if (a.has("--log2g")) parse_range("--log2g", a.get("--log2g"), search.log2g_begin, search.log2g_end, search.log2g_step);
-  if (a.has("--folds")) search.folds = static_cast<int>(parse_double("--folds", a.get("--folds")));
-  if (a.has("--threads")) search.threads = static_cast<int>(parse_double("--threads", a.get("--threads")));
-  if (search.folds < 2) throw UsageError("--folds must be 2 or more");
-  // Consecutive video frames are nearly alike, and libsvm's training time grows about with the
-  // square of the sample count: every Nth frame keeps most of the information for a fraction of the time.
-  const int every = a.has("--every") ? static_cast<int>(parse_double("--every", a.get("--every"))) : 1;
-  const int grid_every = a.has("--grid-every") ? static_cast<int>(parse_double("--grid-every", a.get("--grid-every"))) : 1;
-  if (every < 1 || grid_every < 1) throw UsageError("--every and --grid-every must be 1 or more");
-  if (a.has("--grid-every") && !search.enabled) throw UsageError("--grid-every needs --grid-search");
-
   const ExtractionParams wanted = extraction_params(a, ExtractionParams::for_preset(Preset::Default));
-  const GridParams grid;
   std::vector<TrainingSample> samples;
   bool have_params = false;
-  ExtractionParams params = wanted;
+  params = wanted;
   for (const auto& pair : data) {
     const auto nl = pair.find('\n');
     const std::string source = pair.substr(0, nl), labels_path = pair.substr(nl + 1);
@@ -312,6 +302,39 @@ int cmd_train(const Args& a) {
     }
     samples.insert(samples.end(), std::make_move_iterator(s.begin()), std::make_move_iterator(s.end()));
   }
+  return samples;
+}
+
+int cmd_train(const Args& a) {
+  check_options(a, {"--data", "--out", "--preset", "--set", "--backend", "--preload", "--quiet", "--C", "--gamma",
+                    "--grid-search", "--log2c", "--log2g", "--folds", "--threads", "--no-probability", "--info",
+                    "--verbose", "--every", "--grid-every"});
+  if (!a.positional.empty()) throw UsageError("sasl train takes its inputs as --data FEATURES|VIDEO LABELS");
+  const auto data = a.all("--data");
+  if (data.empty()) throw UsageError("sasl train needs at least one --data FEATURES|VIDEO LABELS");
+  if (!a.has("--out")) throw UsageError("sasl train needs --out MODEL");
+
+  SvmParams svm;
+  if (a.has("--C")) svm.C = parse_double("--C", a.get("--C"));
+  if (a.has("--gamma")) svm.gamma = parse_double("--gamma", a.get("--gamma"));
+  svm.probability = !a.has("--no-probability");
+  GridSearch search;
+  search.enabled = a.has("--grid-search");
+  if (a.has("--log2c")) parse_range("--log2c", a.get("--log2c"), search.log2c_begin, search.log2c_end, search.log2c_step);
+  if (a.has("--log2g")) parse_range("--log2g", a.get("--log2g"), search.log2g_begin, search.log2g_end, search.log2g_step);
+  if (a.has("--folds")) search.folds = static_cast<int>(parse_double("--folds", a.get("--folds")));
+  if (a.has("--threads")) search.threads = static_cast<int>(parse_double("--threads", a.get("--threads")));
+  if (search.folds < 2) throw UsageError("--folds must be 2 or more");
+  // Consecutive video frames are nearly alike, and libsvm's training time grows about with the
+  // square of the sample count: every Nth frame keeps most of the information for a fraction of the time.
+  const int every = a.has("--every") ? static_cast<int>(parse_double("--every", a.get("--every"))) : 1;
+  const int grid_every = a.has("--grid-every") ? static_cast<int>(parse_double("--grid-every", a.get("--grid-every"))) : 1;
+  if (every < 1 || grid_every < 1) throw UsageError("--every and --grid-every must be 1 or more");
+  if (a.has("--grid-every") && !search.enabled) throw UsageError("--grid-every needs --grid-search");
+
+  const GridParams grid;
+  ExtractionParams params;
+  const std::vector<TrainingSample> samples = load_samples(a, every, grid, params);
   const bool quiet = a.has("--quiet"), verbose = a.has("--verbose");
   TrainReport report;
   // Our own lines always (unless --quiet); libsvm's optimiser chatter only with --verbose.
@@ -331,6 +354,64 @@ int cmd_train(const Args& a) {
       std::printf("cross-validation accuracy: right %.1f%%, left %.1f%%\n", report.right_cv_accuracy, report.left_cv_accuracy);
     std::printf("wrote %s\n", a.get("--out").c_str());
   }
+  return 0;
+}
+
+// One SVM's grid search on its own, as grid.py would run it on the same data: the libsvm text
+// given, or the frames of --data pairs with one wrist's cells as labels.
+int cmd_grid_search(const Args& a) {
+  check_options(a, {"--data", "--libsvm", "--wrist", "--preset", "--set", "--backend", "--preload", "--quiet",
+                    "--log2c", "--log2g", "--folds", "--threads", "--every", "--kernel", "--write-libsvm", "--no-search"});
+  if (!a.positional.empty()) throw UsageError("sasl grid-search takes its input as --libsvm FILE or --data FEATURES|VIDEO LABELS");
+  if (a.has("--libsvm") == !a.all("--data").empty())
+    throw UsageError("sasl grid-search needs either --libsvm FILE or --data FEATURES|VIDEO LABELS [--data ...]");
+  GridSearch search;
+  if (a.has("--log2c")) parse_range("--log2c", a.get("--log2c"), search.log2c_begin, search.log2c_end, search.log2c_step);
+  if (a.has("--log2g")) parse_range("--log2g", a.get("--log2g"), search.log2g_begin, search.log2g_end, search.log2g_step);
+  if (a.has("--folds")) search.folds = static_cast<int>(parse_double("--folds", a.get("--folds")));
+  if (a.has("--threads")) search.threads = static_cast<int>(parse_double("--threads", a.get("--threads")));
+  if (search.folds < 2) throw UsageError("--folds must be 2 or more");
+  const std::string kernel = a.get("--kernel", "auto");
+  if (kernel != "auto" && kernel != "rbf") throw UsageError("--kernel is auto or rbf");
+  if (kernel == "rbf") search.kernel_memory_mb = 0;
+  const int every = a.has("--every") ? static_cast<int>(parse_double("--every", a.get("--every"))) : 1;
+  if (every < 1) throw UsageError("--every must be 1 or more");
+  const std::string wrist = a.get("--wrist", "right");
+  if (wrist != "right" && wrist != "left") throw UsageError("--wrist is right or left");
+
+  SparseRows rows;
+  std::vector<double> labels;
+  std::string what;
+  if (a.has("--libsvm")) {
+    if (a.has("--wrist") || a.has("--every")) throw UsageError("--wrist and --every go with --data");
+    read_libsvm_data(a.get("--libsvm"), rows, labels);
+    what = a.get("--libsvm");
+  } else {
+    const GridParams grid;
+    ExtractionParams params;
+    for (const TrainingSample& s : load_samples(a, every, grid, params)) {
+      rows.add_row(s.features.data(), static_cast<int>(s.features.size()));
+      labels.push_back(wrist == "right" ? s.right_cell : s.left_cell);
+    }
+    what = wrist + " wrist";
+    if (labels.size() < 2) throw Error("grid search needs at least 2 labelled frames, got " + std::to_string(labels.size()));
+  }
+  if (a.has("--write-libsvm")) write_libsvm_data(a.get("--write-libsvm"), rows, labels);
+  if (a.has("--no-search")) {
+    if (!a.has("--write-libsvm")) throw UsageError("--no-search goes with --write-libsvm");
+    if (!a.has("--quiet")) std::printf("wrote %zu rows to %s\n", labels.size(), a.get("--write-libsvm").c_str());
+    return 0;
+  }
+  const bool quiet = a.has("--quiet");
+  auto log = [quiet](const std::string& line) {
+    if (!quiet) std::fprintf(stderr, "%s", line.c_str());
+  };
+  const GridSearchResult r = grid_search(rows, labels, SvmParams(), search, what, log);
+  const std::set<double> classes(labels.begin(), labels.end());
+  std::printf("grid search: %zu samples, %zu classes, %zu (C, gamma) pairs, %d-fold, %s kernel: %.2f s\n", labels.size(),
+              classes.size(), r.points.size(), r.folds, r.precomputed_kernel ? "precomputed" : "plain RBF", r.seconds);
+  std::printf("best: log2c=%g log2g=%g C=%g gamma=%g rate=%g%%\n", r.log2c, r.log2g, std::exp2(r.log2c),
+              std::exp2(r.log2g), r.accuracy);
   return 0;
 }
 
@@ -376,6 +457,7 @@ int cmd_bench(const Args& a) {
     o.max_batch = static_cast<int>(n);
   }
   o.baselines = !a.has("--no-baselines");
+  o.plain_baseline = o.baselines;
   const bool quiet = a.has("--quiet");
   if (!quiet && isatty(STDERR_FILENO)) o.log = [](const std::string& line) { std::fprintf(stderr, "\r%-60s", line.c_str()); };
 
@@ -455,6 +537,7 @@ int main(int argc, char** argv) {
     }
     if (a.command == "extract") return cmd_extract(a);
     if (a.command == "train") return cmd_train(a);
+    if (a.command == "grid-search") return cmd_grid_search(a);
     if (a.command == "predict") return cmd_predict(a);
     if (a.command == "bench") return cmd_bench(a);
     if (a.command == "params") return cmd_params(a);

@@ -2,6 +2,8 @@
 
 #include <algorithm>
 #include <chrono>
+#include <future>
+#include <memory>
 #include <set>
 
 #include "sasl/error.hpp"
@@ -87,43 +89,85 @@ AnalysisResult analyse_video(const std::string& path, const ExtractionParams& pa
   };
 
   // Frame by frame (latency mode), or several frames in flight in the backend (throughput mode):
-  // results come back in order and are the same either way.
+  // results come back in order and are the same either way. In throughput mode on a backend that
+  // allows it, a batch is classified on a thread of its own while the next batch is extracted; a
+  // streamed video is decoded ahead on another thread (read_ahead) but with the plain pipeline, the
+  // benchmark's baseline, which stays as it was.
+  const bool beside = batch > 1 && classifier && backend->classify_beside_extraction();
+  if (!options.preload && !params.plain) source = read_ahead(std::move(source), 2 * batch);  // plain: as it was
   const int64_t loop_start = timing ? steady_now_ns() : 0;
-  std::vector<cv::Mat> frames;
-  std::vector<StageImages> stages;
-  std::vector<StageImages*> wanted;
-  std::vector<FramePrediction> out;
-  for (int index = 0;;) {
-    const int64_t batch_start = timing ? steady_now_ns() : 0;
-    frames.clear();
-    cv::Mat frame;
-    while (static_cast<int>(frames.size()) < batch && read(frame)) frames.push_back(batch == 1 ? frame : frame.clone());
-    if (frames.empty()) break;
-    stages.assign(frames.size(), StageImages{});
-    wanted.assign(frames.size(), nullptr);
-    bool any = false;
-    for (size_t i = 0; i < frames.size(); ++i)
-      if (wants_stages(index + static_cast<int>(i))) wanted[i] = &stages[i], any = true;
-    out.assign(frames.size(), FramePrediction{});
-    if (batch == 1) {
-      out[0].features = extractor->process(frames[0], wanted[0]);
-    } else {
-      std::vector<FrameFeatures> features = extractor->process_batch(frames, any ? wanted : std::vector<StageImages*>{});
-      for (size_t i = 0; i < frames.size(); ++i) out[i].features = std::move(features[i]);
-    }
-    classify(out);
+  int64_t last_done = loop_start;
+
+  // A batch between extraction and output.
+  struct Batch {
+    std::vector<FramePrediction> out;
+    std::vector<StageImages> stages;
+    std::vector<StageImages*> wanted;
+    std::future<void> classified;  // classification running beside the next extraction
+    int first = 0;                 // index of the first frame
+    int64_t start_ns = 0;          // when reading its first frame began
+  };
+  // Everything after prediction, per frame and in frame order. A frame's time: its batch's from
+  // reading to classification (shared out over the batch); with classification beside extraction,
+  // the time since the previous batch was done, shared out (so the times add up to end to end).
+  auto finish = [&](Batch& b) {
+    if (b.classified.valid()) b.classified.get();
     if (timing) {
-      const double each = (steady_now_ns() - batch_start) * 1e-9 / static_cast<double>(frames.size());
-      timing->frame_seconds.insert(timing->frame_seconds.end(), frames.size(), each);
+      const int64_t now = steady_now_ns();
+      const double each = (now - (beside ? last_done : b.start_ns)) * 1e-9 / static_cast<double>(b.out.size());
+      timing->frame_seconds.insert(timing->frame_seconds.end(), b.out.size(), each);
+      last_done = now;
     }
-    // Everything after prediction, per frame and in frame order.
-    for (size_t i = 0; i < frames.size(); ++i, ++index) {
-      if (wanted[i]) write_stage_images(options.dump_dir, index, *wanted[i]);
-      if (!options.keep_features) out[i].features.features.release();
-      result.frames.push_back(std::move(out[i]));
+    for (size_t i = 0; i < b.out.size(); ++i) {
+      const int index = b.first + static_cast<int>(i);
+      if (b.wanted[i]) write_stage_images(options.dump_dir, index, *b.wanted[i]);
+      if (!options.keep_features) b.out[i].features.features.release();
+      result.frames.push_back(std::move(b.out[i]));
       if (options.progress && !options.progress(index + 1, expected)) throw Cancelled();
     }
+  };
+
+  std::vector<cv::Mat> frames;
+  std::unique_ptr<Batch> pending;  // extracted, being classified beside the next extraction
+  for (int index = 0;;) {
+    Batch b;
+    b.first = index;
+    b.start_ns = timing ? steady_now_ns() : 0;
+    frames.clear();
+    while (static_cast<int>(frames.size()) < batch) {
+      cv::Mat frame;  // a new one per frame: a source may reuse the memory of the Mat it is given
+      if (!read(frame)) break;
+      frames.push_back(std::move(frame));
+    }
+    if (frames.empty()) break;
+    index += static_cast<int>(frames.size());
+    b.stages.assign(frames.size(), StageImages{});
+    b.wanted.assign(frames.size(), nullptr);
+    bool any = false;
+    for (size_t i = 0; i < frames.size(); ++i)
+      if (wants_stages(b.first + static_cast<int>(i))) b.wanted[i] = &b.stages[i], any = true;
+    b.out.assign(frames.size(), FramePrediction{});
+    if (batch == 1) {
+      b.out[0].features = extractor->process(frames[0], b.wanted[0]);
+    } else {
+      std::vector<FrameFeatures> features =
+          extractor->process_batch(frames, any ? b.wanted : std::vector<StageImages*>{});
+      for (size_t i = 0; i < frames.size(); ++i) b.out[i].features = std::move(features[i]);
+    }
+    if (pending) {
+      finish(*pending);
+      pending.reset();
+    }
+    if (!beside) {
+      classify(b.out);
+      finish(b);
+      continue;
+    }
+    pending = std::make_unique<Batch>(std::move(b));
+    Batch& p = *pending;
+    p.classified = std::async(std::launch::async, [&classify, &p] { classify(p.out); });
   }
+  if (pending) finish(*pending);
   if (timing) timing->loop_seconds = (steady_now_ns() - loop_start) * 1e-9;
   if (result.frames.empty()) throw Error("video '" + path + "' has no frames");
   result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();

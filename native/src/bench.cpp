@@ -263,6 +263,87 @@ std::vector<StageRate> stage_rates(const StageTimes& t, bool preload) {
   return r;
 }
 
+namespace {
+
+// One video with one set of parameters, options.repeat times: medians, and the last run's results
+// (with features) in *last.
+BenchRun measure(const std::string& video, const std::string& label, const ExtractionParams& params,
+                 const WristModel* model, const BenchOptions& options, AnalysisResult& last) {
+  BenchRun run;
+  run.video = video;
+  run.preset = label;
+  std::vector<StageTimes> stage_runs;
+  std::vector<double> mean_fps, median_ms, p99_ms, first_ms, max_ms, loop_s, setup_s, preload_s;
+  for (int k = 0; k < options.repeat; ++k) {
+    if (options.log)
+      options.log("bench: " + base_name(video) + " " + label + " run " + std::to_string(k + 1) + "/" +
+                  std::to_string(options.repeat));
+    AnalysisTiming timing;
+    AnalysisOptions o;
+    o.backend = options.backend;
+    o.preload = options.preload;
+    o.max_batch = options.max_batch;
+    o.timing = &timing;
+    o.keep_features = k + 1 == options.repeat;  // the last run's features feed the SVM comparison
+    AnalysisResult r = analyse_video(video, params, model, o);
+    const std::vector<double>& fs = timing.frame_seconds;
+    const double slowest = fs.empty() ? 0 : *std::max_element(fs.begin(), fs.end());
+    mean_fps.push_back(timing.loop_seconds > 0 ? r.frames.size() / timing.loop_seconds : 0);
+    median_ms.push_back(median(fs) * 1e3);
+    p99_ms.push_back(percentile(fs, 0.99) * 1e3);
+    first_ms.push_back(fs.empty() ? 0 : fs.front() * 1e3);
+    max_ms.push_back(slowest * 1e3);
+    loop_s.push_back(timing.loop_seconds);
+    setup_s.push_back(timing.setup_seconds);
+    preload_s.push_back(timing.preload_seconds);
+    stage_runs.push_back(timing.stages);
+    run.run_mean_fps.push_back(mean_fps.back());
+    run.batch = timing.batch;
+    run.classifier = timing.classifier;
+    if (k + 1 == options.repeat) last = std::move(r);
+  }
+  run.frames = static_cast<int>(last.frames.size());
+  run.processed = last.processed();
+  run.faces = last.faces_found();
+  run.width = last.size.width;
+  run.height = last.size.height;
+  run.video_fps = last.fps;
+  // Rates from the median times, so that they agree with the times also for an even number of runs.
+  run.loop_seconds = median(loop_s);
+  run.max_latency_ms = median(max_ms);
+  run.mean_fps = run.loop_seconds > 0 ? run.frames / run.loop_seconds : 0;
+  run.min_instantaneous_fps = run.max_latency_ms > 0 ? 1e3 / run.max_latency_ms : 0;
+  run.median_latency_ms = median(median_ms);
+  run.p99_latency_ms = median(p99_ms);
+  run.first_frame_ms = median(first_ms);
+  run.setup_seconds = median(setup_s);
+  run.preload_seconds = median(preload_s);
+  run.stages = median_times(stage_runs);
+  return run;
+}
+
+// How the optimised run's answers compare with the plain path's, frame by frame.
+PlainComparison compare_answers(const AnalysisResult& ours, const AnalysisResult& plain) {
+  PlainComparison c;
+  const size_t n = std::min(ours.frames.size(), plain.frames.size());
+  c.frames = static_cast<long long>(n);
+  for (size_t i = 0; i < n; ++i) {
+    const FramePrediction &a = ours.frames[i], &b = plain.frames[i];
+    c.faces_equal += a.features.face_found == b.features.face_found && a.features.face == b.features.face &&
+                     a.features.face_used == b.features.face_used;
+    const bool same_features = a.features.processed == b.features.processed &&
+                               a.features.cleaned_pixels == b.features.cleaned_pixels &&
+                               a.features.features.size() == b.features.features.size() &&
+                               (a.features.features.empty() ||
+                                cv::norm(a.features.features, b.features.features, cv::NORM_INF) == 0);
+    c.features_equal += same_features;
+    c.cells_equal += a.cells.right_cell == b.cells.right_cell && a.cells.left_cell == b.cells.left_cell;
+  }
+  return c;
+}
+
+}  // namespace
+
 BenchReport run_bench(const std::vector<std::string>& videos,
                       const std::vector<std::pair<std::string, ExtractionParams>>& presets, const WristModel* model,
                       const std::string& model_path, const BenchOptions& options) {
@@ -283,57 +364,16 @@ BenchReport run_bench(const std::vector<std::string>& videos,
 
   for (const std::string& video : videos) {
     for (const auto& [label, params] : presets) {
-      BenchRun run;
-      run.video = video;
-      run.preset = label;
-      std::vector<StageTimes> stage_runs;
-      std::vector<double> mean_fps, median_ms, p99_ms, first_ms, max_ms, loop_s, setup_s, preload_s;
       AnalysisResult last;
-      for (int k = 0; k < options.repeat; ++k) {
-        if (options.log)
-          options.log("bench: " + base_name(video) + " " + label + " run " + std::to_string(k + 1) + "/" +
-                      std::to_string(options.repeat));
-        AnalysisTiming timing;
-        AnalysisOptions o;
-        o.backend = options.backend;
-        o.preload = options.preload;
-        o.max_batch = options.max_batch;
-        o.timing = &timing;
-        o.keep_features = k + 1 == options.repeat;  // the last run's features feed the SVM comparison
-        AnalysisResult r = analyse_video(video, params, model, o);
-        const std::vector<double>& fs = timing.frame_seconds;
-        const double slowest = fs.empty() ? 0 : *std::max_element(fs.begin(), fs.end());
-        mean_fps.push_back(timing.loop_seconds > 0 ? r.frames.size() / timing.loop_seconds : 0);
-        median_ms.push_back(median(fs) * 1e3);
-        p99_ms.push_back(percentile(fs, 0.99) * 1e3);
-        first_ms.push_back(fs.empty() ? 0 : fs.front() * 1e3);
-        max_ms.push_back(slowest * 1e3);
-        loop_s.push_back(timing.loop_seconds);
-        setup_s.push_back(timing.setup_seconds);
-        preload_s.push_back(timing.preload_seconds);
-        stage_runs.push_back(timing.stages);
-        run.run_mean_fps.push_back(mean_fps.back());
-        run.batch = timing.batch;
-        run.classifier = timing.classifier;
-        if (k + 1 == options.repeat) last = std::move(r);
+      BenchRun run = measure(video, label, params, model, options, last);
+      // The baseline: the same parameters through the plain per-frame OpenCV pipeline.
+      if (options.plain_baseline && !params.plain) {
+        ExtractionParams plain = params;
+        plain.plain = true;
+        AnalysisResult plain_last;
+        report.plain_runs.push_back(measure(video, label + " plain", plain, model, options, plain_last));
+        run.versus_plain = compare_answers(last, plain_last);
       }
-      run.frames = static_cast<int>(last.frames.size());
-      run.processed = last.processed();
-      run.faces = last.faces_found();
-      run.width = last.size.width;
-      run.height = last.size.height;
-      run.video_fps = last.fps;
-      // Rates from the median times, so that they agree with the times also for an even number of runs.
-      run.loop_seconds = median(loop_s);
-      run.max_latency_ms = median(max_ms);
-      run.mean_fps = run.loop_seconds > 0 ? run.frames / run.loop_seconds : 0;
-      run.min_instantaneous_fps = run.max_latency_ms > 0 ? 1e3 / run.max_latency_ms : 0;
-      run.median_latency_ms = median(median_ms);
-      run.p99_latency_ms = median(p99_ms);
-      run.first_frame_ms = median(first_ms);
-      run.setup_seconds = median(setup_s);
-      run.preload_seconds = median(preload_s);
-      run.stages = median_times(stage_runs);
 
       if (classifier) {
         std::vector<float> rows;
@@ -467,6 +507,39 @@ std::string format_bench(const BenchReport& rep) {
     << (rep.preload ? "" : " (decoding)") << ", extraction, classification"
     << (batch > 1 ? "; a batch's time is shared out over its frames" : "") << ")\n";
 
+  // The plain per-frame pipeline against ours, per video and preset.
+  if (!rep.plain_runs.empty()) {
+    o << "\nBaseline: the plain per-frame OpenCV pipeline (plain=true) against the optimised one, median of "
+      << rep.repeat << (rep.repeat == 1 ? " run" : " runs") << "\n";
+    o << pad("video", 32, false) << pad("preset", 9, false) << pad("path", 10, false) << pad("mean fps", 10)
+      << pad("median ms", 11) << pad("p99 ms", 9) << pad("extract fps", 13) << pad("face fps", 10) << "\n";
+    auto stage_fps = [&](const BenchRun& r, const std::string& key) {
+      for (const StageRate& s : stage_rates(r.stages, rep.preload))
+        if (s.key == key) return s.fps();
+      return 0.0;
+    };
+    auto ratio = [](double ours, double theirs) { return theirs > 0 && ours > 0 ? fmt("x%.2f", ours / theirs) : "-"; };
+    for (size_t i = 0; i < rep.runs.size() && i < rep.plain_runs.size(); ++i) {
+      const BenchRun &r = rep.runs[i], &b = rep.plain_runs[i];
+      for (const BenchRun* x : {&b, &r}) {
+        o << pad(x == &b ? base_name(r.video) : "", 32, false) << pad(x == &b ? r.preset : "", 9, false)
+          << pad(x == &b ? "plain" : "optimised", 10, false) << pad(fmt("%.1f", x->mean_fps), 10)
+          << pad(fmt("%.2f", x->median_latency_ms), 11) << pad(fmt("%.2f", x->p99_latency_ms), 9)
+          << pad(fmt("%.1f", stage_fps(*x, "extract")), 13) << pad(fmt("%.1f", stage_fps(*x, "face")), 10) << "\n";
+      }
+      o << pad("", 41, false) << pad("speed-up", 10, false) << pad(ratio(r.mean_fps, b.mean_fps), 10)
+        << pad(ratio(b.median_latency_ms, r.median_latency_ms), 11) << pad(ratio(b.p99_latency_ms, r.p99_latency_ms), 9)
+        << pad(ratio(stage_fps(r, "extract"), stage_fps(b, "extract")), 13)
+        << pad(ratio(stage_fps(r, "face"), stage_fps(b, "face")), 10) << "\n";
+      const PlainComparison& c = r.versus_plain;
+      const double share = c.frames ? 100.0 * c.cells_equal / c.frames : 0;
+      o << pad("", 41, false) << "answers equal to the plain path's: faces " << c.faces_equal << "/" << c.frames
+        << ", features " << c.features_equal << "/" << c.frames << ", cells " << c.cells_equal << "/" << c.frames
+        << " (" << fmt("%.2f", share) << "%)\n";
+    }
+    o << "(speed-up: optimised / plain for frames per second, plain / optimised for times)\n";
+  }
+
   // SVM paths, per preset summed over the videos.
   bool any_svm = false;
   for (const BenchRun& r : rep.runs) any_svm = any_svm || !r.svm.empty();
@@ -503,6 +576,59 @@ std::string format_bench(const BenchReport& rep) {
   return o.str();
 }
 
+namespace {
+
+void run_json(std::ostringstream& o, const BenchRun& r, bool preload) {
+  o << "\n    {\n";
+  o << "      \"video\": " << json_string(r.video) << ", \"preset\": " << json_string(r.preset) << ",\n";
+  o << "      \"frames\": " << r.frames << ", \"processed\": " << r.processed << ", \"faces\": " << r.faces
+    << ", \"width\": " << r.width << ", \"height\": " << r.height << ", \"video_fps\": " << json_number(r.video_fps)
+    << ",\n";
+  o << "      \"batch\": " << r.batch << ", \"classifier\": "
+    << (r.classifier.empty() ? std::string("null") : json_string(r.classifier)) << ",\n";
+  o << "      \"end_to_end\": {\"mean_fps\": " << json_number(r.mean_fps)
+    << ", \"min_instantaneous_fps\": " << json_number(r.min_instantaneous_fps)
+    << ", \"median_latency_ms\": " << json_number(r.median_latency_ms)
+    << ", \"p99_latency_ms\": " << json_number(r.p99_latency_ms)
+    << ", \"max_latency_ms\": " << json_number(r.max_latency_ms)
+    << ", \"first_frame_ms\": " << json_number(r.first_frame_ms) << ", \"seconds\": " << json_number(r.loop_seconds)
+    << ", \"setup_seconds\": " << json_number(r.setup_seconds)
+    << ", \"preload_seconds\": " << json_number(r.preload_seconds) << ", \"per_run_mean_fps\": [";
+  for (size_t k = 0; k < r.run_mean_fps.size(); ++k) o << (k ? ", " : "") << json_number(r.run_mean_fps[k]);
+  o << "]},\n";
+  o << "      \"stages\": {";
+  const std::vector<StageRate> rates = stage_rates(r.stages, preload);
+  for (size_t k = 0; k < rates.size(); ++k) {
+    const StageRate& s = rates[k];
+    o << (k ? "," : "") << "\n        " << json_string(s.key) << ": {\"frames\": " << s.frames
+      << ", \"seconds\": " << json_number(s.seconds) << ", \"fps\": "
+      << (s.measured && s.seconds > 0 ? json_number(s.fps()) : std::string("null"))
+      << ", \"measured\": " << (s.measured ? "true" : "false") << "}";
+  }
+  o << "\n      },\n";
+  if (r.versus_plain.frames > 0) {
+    const PlainComparison& c = r.versus_plain;
+    o << "      \"versus_plain\": {\"frames\": " << c.frames << ", \"faces_equal\": " << c.faces_equal
+      << ", \"features_equal\": " << c.features_equal << ", \"cells_equal\": " << c.cells_equal << "},\n";
+  }
+  o << "      \"svm\": [";
+  for (size_t k = 0; k < r.svm.size(); ++k) {
+    const SvmPathRate& s = r.svm[k];
+    o << (k ? "," : "") << "\n        {\"path\": " << json_string(s.key) << ", \"label\": " << json_string(s.label)
+      << ", \"baseline\": " << (s.baseline ? "true" : "false")
+      << ", \"probabilities\": " << (s.probabilities ? "true" : "false")
+      << ", \"frames_per_call\": " << s.frames_per_call << ", \"frames\": " << s.frames
+      << ", \"seconds\": " << json_number(s.seconds) << ", \"fps\": " << json_number(s.fps());
+    if (!s.compared_with.empty())
+      o << ", \"compared_with\": " << json_string(s.compared_with) << ", \"cells_equal\": " << s.equal;
+    o << "}";
+  }
+  o << (r.svm.empty() ? "]\n" : "\n      ]\n");
+  o << "    }";
+}
+
+}  // namespace
+
 std::string bench_json(const BenchReport& rep) {
   std::ostringstream o;
   const MachineInfo& m = rep.machine;
@@ -524,50 +650,16 @@ std::string bench_json(const BenchReport& rep) {
   o << "],\n";
   o << "  \"runs\": [";
   for (size_t i = 0; i < rep.runs.size(); ++i) {
-    const BenchRun& r = rep.runs[i];
-    o << (i ? "," : "") << "\n    {\n";
-    o << "      \"video\": " << json_string(r.video) << ", \"preset\": " << json_string(r.preset) << ",\n";
-    o << "      \"frames\": " << r.frames << ", \"processed\": " << r.processed << ", \"faces\": " << r.faces
-      << ", \"width\": " << r.width << ", \"height\": " << r.height << ", \"video_fps\": " << json_number(r.video_fps)
-      << ",\n";
-    o << "      \"batch\": " << r.batch << ", \"classifier\": "
-      << (r.classifier.empty() ? std::string("null") : json_string(r.classifier)) << ",\n";
-    o << "      \"end_to_end\": {\"mean_fps\": " << json_number(r.mean_fps)
-      << ", \"min_instantaneous_fps\": " << json_number(r.min_instantaneous_fps)
-      << ", \"median_latency_ms\": " << json_number(r.median_latency_ms)
-      << ", \"p99_latency_ms\": " << json_number(r.p99_latency_ms)
-      << ", \"max_latency_ms\": " << json_number(r.max_latency_ms)
-      << ", \"first_frame_ms\": " << json_number(r.first_frame_ms) << ", \"seconds\": " << json_number(r.loop_seconds)
-      << ", \"setup_seconds\": " << json_number(r.setup_seconds)
-      << ", \"preload_seconds\": " << json_number(r.preload_seconds) << ", \"per_run_mean_fps\": [";
-    for (size_t k = 0; k < r.run_mean_fps.size(); ++k) o << (k ? ", " : "") << json_number(r.run_mean_fps[k]);
-    o << "]},\n";
-    o << "      \"stages\": {";
-    const std::vector<StageRate> rates = stage_rates(r.stages, rep.preload);
-    for (size_t k = 0; k < rates.size(); ++k) {
-      const StageRate& s = rates[k];
-      o << (k ? "," : "") << "\n        " << json_string(s.key) << ": {\"frames\": " << s.frames
-        << ", \"seconds\": " << json_number(s.seconds) << ", \"fps\": "
-        << (s.measured && s.seconds > 0 ? json_number(s.fps()) : std::string("null"))
-        << ", \"measured\": " << (s.measured ? "true" : "false") << "}";
-    }
-    o << "\n      },\n";
-    o << "      \"svm\": [";
-    for (size_t k = 0; k < r.svm.size(); ++k) {
-      const SvmPathRate& s = r.svm[k];
-      o << (k ? "," : "") << "\n        {\"path\": " << json_string(s.key) << ", \"label\": " << json_string(s.label)
-        << ", \"baseline\": " << (s.baseline ? "true" : "false")
-        << ", \"probabilities\": " << (s.probabilities ? "true" : "false")
-        << ", \"frames_per_call\": " << s.frames_per_call << ", \"frames\": " << s.frames
-        << ", \"seconds\": " << json_number(s.seconds) << ", \"fps\": " << json_number(s.fps());
-      if (!s.compared_with.empty())
-        o << ", \"compared_with\": " << json_string(s.compared_with) << ", \"cells_equal\": " << s.equal;
-      o << "}";
-    }
-    o << (r.svm.empty() ? "]\n" : "\n      ]\n");
-    o << "    }";
+    if (i) o << ",";
+    run_json(o, rep.runs[i], rep.preload);
   }
-  o << "\n  ]\n}\n";
+  o << "\n  ],\n";
+  o << "  \"plain_runs\": [";
+  for (size_t i = 0; i < rep.plain_runs.size(); ++i) {
+    if (i) o << ",";
+    run_json(o, rep.plain_runs[i], rep.preload);
+  }
+  o << (rep.plain_runs.empty() ? "]\n}\n" : "\n  ]\n}\n");
   return o.str();
 }
 

@@ -13,6 +13,7 @@
 
 #include "pipeline.hpp"
 #include "sasl/error.hpp"
+#include "sasl/grid.hpp"
 #include "sasl/stages.hpp"
 
 namespace sasl {
@@ -140,6 +141,30 @@ cv::Mat area_resize(const cv::Mat& img, int width, int height) {
   return out;
 }
 
+cv::Rect grid_region(const cv::Rect& face) {
+  const GridParams g;
+  const double side = face.width * g.cell_per_face;
+  const double cx = face.x + face.width / 2.0, cy = face.y + face.height / 2.0;
+  const int x0 = static_cast<int>(std::lround(cx - g.origin_left * side));
+  const int y0 = static_cast<int>(std::lround(cy - g.origin_up * side));
+  return {x0, y0, std::max(1, static_cast<int>(std::lround(g.cols * side))),
+          std::max(1, static_cast<int>(std::lround(g.rows * side)))};
+}
+
+cv::Mat grid_area_resize(const cv::Mat& mask, const cv::Rect& face, int width, int height) {
+  const cv::Rect region = grid_region(face);
+  cv::Mat padded = cv::Mat::zeros(region.size(), CV_8U);
+  const cv::Rect inside = region & cv::Rect(0, 0, mask.cols, mask.rows);
+  if (inside.area() > 0) mask(inside).copyTo(padded(inside - region.tl()));
+  return area_resize(padded, width, height);
+}
+
+cv::Mat feature_image(cv::Mat& cleaned, const cv::Rect& face_used, cv::Point shift, const ExtractionParams& p) {
+  if (p.grid_features) return grid_area_resize(cleaned, face_used, p.feature_width, p.feature_height);
+  if (p.align_faces) cleaned = shift_image(cleaned, shift.x, shift.y);
+  return area_resize(cleaned, p.feature_width, p.feature_height);
+}
+
 bool area_resize_is_block_mean(cv::Size src, int width, int height, int& block_x, int& block_y) {
   // As cv::resize and cv::hal::resize decide (OpenCV 4.6, imgproc/src/resize.cpp).
   if (width <= 0 || height <= 0 || src.width <= 0 || src.height <= 0) return false;
@@ -162,8 +187,9 @@ namespace {
 
 using namespace stages;
 
-// The CPU backend's image work: OpenCV on the host, frame by frame (results are complete when each
-// call returns). The decisions around it are the shared ones (pipeline.hpp).
+// The plain path's image work (params.plain, the benchmark's baseline): OpenCV on the host, one
+// call per stage, frame by frame (results are complete when each call returns). The decisions
+// around it are the shared ones (pipeline.hpp); the optimised path is cpu_fast.cpp.
 class CpuStages final : public pipeline::FrameStages {
  public:
   explicit CpuStages(const ExtractionParams& p) : p_(p) {
@@ -217,9 +243,8 @@ class CpuStages final : public pipeline::FrameStages {
     cv::Mat features;
     {
       StageTimer timer(stage_slot(t, &StageTimes::align_resize_ns));
-      if (p_.align_faces) cleaned = shift_image(cleaned, plan.shift.x, plan.shift.y);
-      features = area_resize(cleaned, p_.feature_width, p_.feature_height);
-      out.cleaned_pixels = cv::countNonZero(cleaned);
+      features = feature_image(cleaned, out.face_used, plan.shift, p_);
+      out.cleaned_pixels = out.processed ? cv::countNonZero(cleaned) : 0;  // not processed: stage images only
     }
     if (out.processed) out.features = features;
 
@@ -260,6 +285,7 @@ class CpuStages final : public pipeline::FrameStages {
 std::string CpuBackend::name() const { return "cpu"; }
 
 std::unique_ptr<Extractor> CpuBackend::make_extractor(const ExtractionParams& params) const {
+  if (!params.plain) return make_fast_cpu_extractor(params);
   return std::make_unique<pipeline::PipelineExtractor>(params, pipeline::make_host_face_detector(params),
                                                        std::make_unique<CpuStages>(params));
 }

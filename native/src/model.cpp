@@ -18,6 +18,7 @@
 #include <set>
 #include <string_view>
 
+#include "batched_svm.hpp"
 #include "sasl/error.hpp"
 #include "svm_handle.hpp"
 
@@ -596,15 +597,15 @@ WristPrediction WristModel::predict(const std::vector<float>& features, bool wit
 }  // namespace sasl
 
 // ---------------------------------------------------------------------------------------------
-// The host classifier
+// The host classifiers: libsvm row by row (the baseline), and the batched one (batched_svm.cpp)
 
 namespace sasl {
 
 namespace {
 
-class CpuClassifier final : public Classifier {
+class LibsvmClassifier final : public Classifier {
  public:
-  explicit CpuClassifier(const WristModel& model) : model_(model) {}
+  explicit LibsvmClassifier(const WristModel& model) : model_(model) {}
   std::string name() const override { return "libsvm (CPU)"; }
   std::vector<WristPrediction> predict(const float* features, int n, bool with_probabilities) override {
     if (n < 0 || (n > 0 && !features)) throw Error("predict: no features");
@@ -626,8 +627,10 @@ class CpuClassifier final : public Classifier {
 
 }  // namespace
 
-std::unique_ptr<Classifier> make_cpu_classifier(const WristModel& model) {
-  return std::make_unique<CpuClassifier>(model);
+std::unique_ptr<Classifier> make_libsvm_classifier(const WristModel& model) {
+  return std::make_unique<LibsvmClassifier>(model);
 }
+
+std::unique_ptr<Classifier> make_cpu_classifier(const WristModel& model) { return make_batched_classifier(model); }
 
 }  // namespace sasl

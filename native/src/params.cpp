@@ -48,6 +48,8 @@ ExtractionParams ExtractionParams::for_preset(Preset preset) {
     p.open_size = 7;
     p.dilate_size = 13;
     p.min_motion_pixels = 3000;
+    p.face_size_window = 15;
+    p.grid_features = true;
   }
   return p;
 }
@@ -73,6 +75,11 @@ const std::vector<Entry>& entries() {
       {{"face_scale_step", ParamKind::Float, "ratio", "face", "Scale factor between successive search window sizes", 1.01, 2, ""}, &P::face_scale_step},
       {{"face_min_neighbors", ParamKind::Int, "detections", "face", "Overlapping detections needed before a face counts", 0, 50, ""}, &P::face_min_neighbors},
       {{"face_reuse_last", ParamKind::Bool, "", "face", "A frame without a face is processed with the last face found", 0, 1, ""}, &P::face_reuse_last},
+      {{"face_size_window", ParamKind::Int, "frames", "face", "The face box's width and height (the grid's scale, the nose patch) are the medians over the last this many detections, centred on the current one; steadies the grid against the detector's frame-to-frame scale jumps (0 or 1: each detection as it is)", 0, 1000, ""}, &P::face_size_window},
+      {{"face_track", ParamKind::Bool, "", "face", "Search near the previous frame's face; a whole-frame search when that finds none and every face_track_every frames (off with plain)", 0, 1, ""}, &P::face_track},
+      {{"face_track_margin", ParamKind::Float, "face widths", "face", "Face tracking: search the previous face grown by this much on every side", 0.05, 5, ""}, &P::face_track_margin},
+      {{"face_track_size", ParamKind::Float, "ratio", "face", "Face tracking: window sides from the previous face width divided by this to times this", 1.05, 10, ""}, &P::face_track_size},
+      {{"face_track_every", ParamKind::Int, "frames", "face", "Face tracking: a whole-frame search at least every this many frames (1: every frame)", 1, 100000, ""}, &P::face_track_every},
       {{"nose_patch", ParamKind::Float, "px@640x480", "skin", "Side of the square nose patch whose hues form the skin histogram", 2, 100, ""}, &P::nose_patch},
       {{"nose_patch_face", ParamKind::Float, "face width", "skin", "Nose patch side as a fraction of the face width (0: use nose_patch)", 0, 1, ""}, &P::nose_patch_face},
       {{"nose_drop", ParamKind::Float, "face height", "skin", "Nose patch centre below the face centre, as a fraction of face height", -0.5, 0.5, ""}, &P::nose_drop},
@@ -96,8 +103,11 @@ const std::vector<Entry>& entries() {
       {{"scale_to_face", ParamKind::Bool, "", "morphology", "Scale pixel sizes and the gate with the face width instead of the frame size", 0, 1, ""}, &P::scale_to_face},
       {{"reference_face_width", ParamKind::Float, "px@640x480", "morphology", "Face width the pixel sizes are meant for (with scale_to_face)", 10, 1000, ""}, &P::reference_face_width},
       {{"align_faces", ParamKind::Bool, "", "features", "Shift each frame so its face lines up with the first frame's face", 0, 1, ""}, &P::align_faces},
+      {{"grid_features", ParamKind::Bool, "", "features", "Features from the wrist grid's area around the face (7 x 6 face widths, so they scale with the face: the same cell is the same feature pixels for any camera distance) instead of the whole frame; replaces align_faces", 0, 1, ""}, &P::grid_features},
       {{"feature_width", ParamKind::Int, "px", "features", "Feature image width (area resize)", 1, 640, ""}, &P::feature_width},
       {{"feature_height", ParamKind::Int, "px", "features", "Feature image height (area resize)", 1, 480, ""}, &P::feature_height},
+      {{"plain", ParamKind::Bool, "", "speed", "The plain per-frame OpenCV pipeline, the baseline sasl bench compares with: whole-frame face search every frame, one OpenCV call per stage, one frame at a time", 0, 1, ""}, &P::plain},
+      {{"threads", ParamKind::Int, "threads", "speed", "CPU backend: threads working on frames in parallel (0: one per core; 1: one frame at a time)", 0, 256, ""}, &P::threads},
   };
   return table;
 }

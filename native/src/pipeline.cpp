@@ -6,6 +6,7 @@
 #include <opencv2/imgproc.hpp>
 #include <opencv2/objdetect.hpp>
 
+#include "face_tracker.hpp"
 #include "sasl/error.hpp"
 #include "sasl/stages.hpp"
 
@@ -46,10 +47,14 @@ bool find_biggest_face(const ExtractionParams& p, cv::Size frame, const MultiSca
 
 namespace {
 
+std::string cascade_path(const ExtractionParams& p) {
+  return p.cascade.empty() ? std::string(SASL_DEFAULT_CASCADE) : p.cascade;
+}
+
 class HostCascadeDetector final : public FaceDetector {
  public:
   explicit HostCascadeDetector(const ExtractionParams& p) : p_(p) {
-    const std::string path = p.cascade.empty() ? std::string(SASL_DEFAULT_CASCADE) : p.cascade;
+    const std::string path = cascade_path(p);
     if (!cascade_.load(path)) throw Error("cannot load the face cascade '" + path + "'");
   }
   bool detect(const GreyFrame& grey, cv::Rect& face) override {
@@ -71,7 +76,15 @@ class HostCascadeDetector final : public FaceDetector {
 }  // namespace
 
 std::unique_ptr<FaceDetector> make_host_face_detector(const ExtractionParams& p) {
-  return std::make_unique<HostCascadeDetector>(p);
+  auto whole = std::make_unique<HostCascadeDetector>(p);
+  if (!p.face_track || p.plain || p.face_track_every <= 1) return whole;
+  cuda::cascade::Cascade cascade;
+  try {
+    cascade = cuda::cascade::read_cascade(cascade_path(p));
+  } catch (const Error&) {
+    return whole;  // a cascade the port cannot scan exactly (LBP, tilted features): whole-frame searches only
+  }
+  return std::make_unique<FaceTracker>(p, std::move(whole), std::move(cascade));
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -96,8 +109,22 @@ void FrameLogic::record_face(FrameFeatures& out, bool found, const cv::Rect& fac
     out.face = face;
     last_face_ = face;
     if (reference_face_.area() == 0) reference_face_ = face;
+    steady_face_ = face;
+    if (p_.face_size_window > 1) {
+      // The cascade's box jumps between neighbouring scales from frame to frame (by 20 to 30 % on
+      // the corpus), which would move the grid, and so a still hand's cell, with it.
+      recent_sizes_.push_back(face.size());
+      if (static_cast<int>(recent_sizes_.size()) > p_.face_size_window) recent_sizes_.pop_front();
+      std::vector<int> w, h;
+      for (const cv::Size& s : recent_sizes_) w.push_back(s.width), h.push_back(s.height);
+      std::nth_element(w.begin(), w.begin() + w.size() / 2, w.end());
+      std::nth_element(h.begin(), h.begin() + h.size() / 2, h.end());
+      const int mw = w[w.size() / 2], mh = h[h.size() / 2];
+      // Centred where the detection is centred (rounding down, as integer pixel boxes must).
+      steady_face_ = cv::Rect(face.x + (face.width - mw) / 2, face.y + (face.height - mh) / 2, mw, mh);
+    }
   }
-  if (found || (p_.face_reuse_last && last_face_.area() > 0)) out.face_used = last_face_;
+  if (found || (p_.face_reuse_last && steady_face_.area() > 0)) out.face_used = steady_face_;
 }
 
 double FrameLogic::lengths_scale() const {
@@ -142,8 +169,8 @@ MaskPlan FrameLogic::plan(const FrameFeatures& out, bool have_motion) const {
 // ---------------------------------------------------------------------------------------------
 // One frame
 
-void run_frame(FrameLogic& logic, FaceDetector& detector, FrameStages& stages, const cv::Mat& bgr,
-               FrameFeatures& out, StageImages* st, StageTimes* times) {
+bool run_front(FrameLogic& logic, FaceDetector& detector, FrameStages& stages, const cv::Mat& bgr,
+               FrameFeatures& out, StageImages* st, StageTimes* times, MaskPlan& plan) {
   out = logic.begin(bgr);
   if (times) ++times->frames;
   GreyFrame grey;
@@ -178,20 +205,26 @@ void run_frame(FrameLogic& logic, FaceDetector& detector, FrameStages& stages, c
     st->face = bgr.clone();
     st->motion = stages.motion_image();
   }
-  if (!have_face || (!out.processed && !st)) return;
+  if (!have_face || (!out.processed && !st)) return false;
 
-  const MaskPlan plan = logic.plan(out, have_motion);
-  {
-    StageTimer timer(stage_slot(times, &StageTimes::masks_ns));
-    stages.masks(bgr, plan, out, st);
-  }
-  if (times) ++times->masked_frames;
-
+  plan = logic.plan(out, have_motion);
   if (st) {
     if (out.face_found) cv::rectangle(st->face, out.face, {0, 255, 0}, 2);
     else cv::rectangle(st->face, out.face_used, {0, 200, 255}, 1);  // reused face
     cv::rectangle(st->face, plan.nose, {0, 0, 255}, 1);
   }
+  return true;
+}
+
+void run_frame(FrameLogic& logic, FaceDetector& detector, FrameStages& stages, const cv::Mat& bgr,
+               FrameFeatures& out, StageImages* st, StageTimes* times) {
+  MaskPlan plan;
+  if (!run_front(logic, detector, stages, bgr, out, st, times, plan)) return;
+  {
+    StageTimer timer(stage_slot(times, &StageTimes::masks_ns));
+    stages.masks(bgr, plan, out, st);
+  }
+  if (times) ++times->masked_frames;
 }
 
 PipelineExtractor::PipelineExtractor(const ExtractionParams& p, std::unique_ptr<FaceDetector> detector,

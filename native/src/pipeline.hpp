@@ -6,6 +6,7 @@
 //
 // Internal to the native library and the CUDA backend (cuda/ includes it); not installed.
 #pragma once
+#include <deque>
 #include <functional>
 #include <memory>
 #include <vector>
@@ -45,7 +46,9 @@ using MultiScaleFn = std::function<std::vector<cv::Rect>(double scale_factor, in
 bool find_biggest_face(const ExtractionParams& p, cv::Size frame, const MultiScaleFn& detect_multiscale,
                        cv::Rect& face);
 
-// OpenCV's cv::CascadeClassifier on the host grey image (p.cascade, or the default cascade).
+// OpenCV's cv::CascadeClassifier on the host grey image (p.cascade, or the default cascade). With
+// p.face_track (and not p.plain) it searches near the previous face (FaceTracker, face_tracker.hpp)
+// and the whole frame only now and then: keep one detector per video, fed the frames in order.
 std::unique_ptr<FaceDetector> make_host_face_detector(const ExtractionParams& p);
 
 // What the mask stages of one frame need, decided by FrameLogic.
@@ -77,6 +80,8 @@ class FrameLogic {
   ExtractionParams p_;
   cv::Size frame_size_;
   cv::Rect last_face_, reference_face_;
+  cv::Rect steady_face_;                   // last_face_ with the median size of recent_sizes_
+  std::deque<cv::Size> recent_sizes_;      // the last face_size_window detections' sizes
   int frame_index_ = 0;
 };
 
@@ -96,8 +101,10 @@ class FrameStages {
   // Updates the background model with the frame. false: no motion mask yet (pixels left 0).
   virtual bool motion(int& pixels) = 0;
   virtual cv::Mat motion_image() = 0;  // the binary motion mask (zeros when there is none); stage images only
-  // Skin, moving skin, morphology, alignment, area resize. Sets out.cleaned_pixels, and out.features
-  // when out.processed; with st, also st->skin, moving_skin, cleaned, features.
+  // Skin, moving skin, morphology, alignment, area resize. Sets out.cleaned_pixels and out.features
+  // when out.processed; with st, also st->skin, moving_skin, cleaned, features. A frame that is not
+  // processed gets here only for its stage images and its FrameFeatures stay as they are (cleaned
+  // pixels 0): a frame's results must not depend on whether its stage images were asked for.
   virtual void masks(const cv::Mat& bgr, const MaskPlan& plan, FrameFeatures& out, StageImages* st) = 0;
   virtual void finish() {}
 
@@ -114,6 +121,13 @@ class FrameStages {
 // time is added to it (StageTimes); without, no clock is read.
 void run_frame(FrameLogic& logic, FaceDetector& detector, FrameStages& stages, const cv::Mat& bgr,
                FrameFeatures& out, StageImages* st, StageTimes* times = nullptr);
+
+// run_frame's part up to masks(): the part that must see the frames in order (the face search, the
+// background model, the decisions), and the stage images that need no masks. Returns true when the
+// frame needs masks() (with plan set); run_frame then calls it, while a backend that works on
+// several frames at once (the CPU backend's parallel extractor) can hand that part to another thread.
+bool run_front(FrameLogic& logic, FaceDetector& detector, FrameStages& stages, const cv::Mat& bgr,
+               FrameFeatures& out, StageImages* st, StageTimes* times, MaskPlan& plan);
 
 // An Extractor made of the shared logic, a face detector and a backend's stages.
 class PipelineExtractor final : public Extractor {

@@ -1,4 +1,5 @@
-// Private to model.cpp and train.cpp: ownership of libsvm models, and where libsvm's printing goes.
+// Private to model.cpp, train.cpp and grid_search.cpp: ownership of libsvm models, the training
+// parameters, and where libsvm's printing goes.
 #pragma once
 #include <svm.h>
 
@@ -28,6 +29,27 @@ class SvmHandle {
   svm_model* model_;
   std::shared_ptr<const std::vector<svm_node>> training_nodes_;
 };
+
+// The C-SVC RBF parameters sasl trains with (libsvm's svm-train defaults for everything else).
+inline svm_parameter make_svm_parameter(const SvmParams& p, double C, double gamma, bool probability) {
+  svm_parameter par{};
+  par.svm_type = C_SVC;
+  par.kernel_type = RBF;
+  par.degree = 3;
+  par.gamma = gamma;
+  par.coef0 = 0;
+  par.cache_size = p.cache_mb;
+  par.eps = p.eps;
+  par.C = C;
+  par.nr_weight = 0;
+  par.weight_label = nullptr;
+  par.weight = nullptr;
+  par.nu = 0.5;
+  par.p = 0.1;
+  par.shrinking = p.shrinking ? 1 : 0;
+  par.probability = probability ? 1 : 0;
+  return par;
+}
 
 // libsvm prints through one process-wide function pointer. While an instance lives, whatever
 // libsvm prints on *this thread* goes to `log` as whole lines (each ending in '\n'); with an empty

@@ -2,11 +2,18 @@
 
 #include <sys/stat.h>
 
+#include <algorithm>
 #include <cmath>
+#include <condition_variable>
 #include <cstdlib>
 #include <cstdio>
+#include <deque>
+#include <exception>
 #include <fstream>
+#include <mutex>
 #include <sstream>
+#include <thread>
+#include <utility>
 #include <vector>
 
 #include <opencv2/imgproc.hpp>
@@ -158,6 +165,71 @@ class PreloadedSource final : public FrameSource {
   cv::Size size_;
 };
 
+class ReadAheadSource final : public FrameSource {
+ public:
+  ReadAheadSource(std::unique_ptr<FrameSource> src, int depth)
+      : src_(std::move(src)), depth_(std::max(1, depth)), fps_(src_->fps()), count_(src_->frame_count()),
+        size_(src_->size()), reader_([this] { read_all(); }) {}
+
+  ~ReadAheadSource() override {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      stop_ = true;
+    }
+    changed_.notify_all();
+    reader_.join();
+  }
+
+  bool next(cv::Mat& bgr) override {
+    std::unique_lock<std::mutex> lock(mutex_);
+    changed_.wait(lock, [this] { return !queue_.empty() || done_; });
+    if (queue_.empty()) {
+      if (error_) std::rethrow_exception(std::exchange(error_, nullptr));
+      return false;
+    }
+    bgr = std::move(queue_.front());
+    queue_.pop_front();
+    changed_.notify_all();
+    return true;
+  }
+  double fps() const override { return fps_; }
+  int frame_count() const override { return count_; }
+  cv::Size size() const override { return size_; }
+
+ private:
+  void read_all() {
+    try {
+      for (;;) {
+        cv::Mat frame;  // a new one each time: the source may reuse the memory of the Mat it is given
+        if (!src_->next(frame)) break;
+        std::unique_lock<std::mutex> lock(mutex_);
+        changed_.wait(lock, [this] { return stop_ || static_cast<int>(queue_.size()) < depth_; });
+        if (stop_) break;
+        queue_.push_back(std::move(frame));
+        changed_.notify_all();
+      }
+    } catch (...) {
+      std::lock_guard<std::mutex> lock(mutex_);
+      error_ = std::current_exception();
+    }
+    std::lock_guard<std::mutex> lock(mutex_);
+    done_ = true;
+    changed_.notify_all();
+  }
+
+  std::unique_ptr<FrameSource> src_;
+  const int depth_;
+  const double fps_;
+  const int count_;
+  const cv::Size size_;
+  std::mutex mutex_;
+  std::condition_variable changed_;  // a frame was queued or taken, the reader ended, or stop_
+  std::deque<cv::Mat> queue_;
+  bool done_ = false, stop_ = false;
+  std::exception_ptr error_;
+  std::thread reader_;  // last: starts once everything above is set up
+};
+
 bool looks_like_y4m(const std::string& path) {
   std::ifstream in(path, std::ios::binary);
   char magic[9] = {};
@@ -185,6 +257,10 @@ std::unique_ptr<FrameSource> open_video(const std::string& path, bool preload) {
   else src = std::make_unique<CaptureSource>(path);
   if (preload) src = std::make_unique<PreloadedSource>(std::move(src));
   return src;
+}
+
+std::unique_ptr<FrameSource> read_ahead(std::unique_ptr<FrameSource> source, int frames) {
+  return std::make_unique<ReadAheadSource>(std::move(source), frames);
 }
 
 struct Y4mWriter::Impl {

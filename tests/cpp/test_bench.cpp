@@ -11,14 +11,16 @@
 #include "sasl/analysis.hpp"
 #include "sasl/bench.hpp"
 #include "sasl/error.hpp"
+#include "sasl/extract.hpp"
 #include "sasl/model.hpp"
+#include "test_paths.hpp"
 
 using namespace sasl;
 namespace fs = std::filesystem;
 
 namespace {
 
-const std::string kModel = std::string(SASL_SOURCE_DIR) + "/models/default.saslmodel";
+const std::string kModel = sasl_test::source_dir() + "/models/default.saslmodel";
 const std::string kSmallClip = std::string(SASL_SHARED_DIR) + "/real/asl_soup_320x240.mp4";
 
 // The clip when OpenCV can read it here (the GPU machine has no videoio).
@@ -40,15 +42,19 @@ bool readable(const std::string& path) {
 TEST(Timing, LeavesResultsUnchangedAndAddsUp) {
   NEEDS_CLIP_AND_MODEL();
   const WristModel model = WristModel::load(kModel);
+  // The plain per-frame path, and the optimised one (frames in parallel, classification beside).
+  for (const bool plain_path : {true, false})
   for (const bool preload : {false, true}) {
+    ExtractionParams params = model.extraction;
+    params.plain = plain_path;
     AnalysisOptions plain;
     plain.preload = preload;
     plain.keep_features = true;
-    const AnalysisResult a = analyse_video(kSmallClip, model.extraction, &model, plain);
+    const AnalysisResult a = analyse_video(kSmallClip, params, &model, plain);
     AnalysisTiming timing;
     AnalysisOptions timed = plain;
     timed.timing = &timing;
-    const AnalysisResult b = analyse_video(kSmallClip, model.extraction, &model, timed);
+    const AnalysisResult b = analyse_video(kSmallClip, params, &model, timed);
 
     ASSERT_EQ(a.frames.size(), b.frames.size());
     for (size_t i = 0; i < a.frames.size(); ++i) {
@@ -72,14 +78,17 @@ TEST(Timing, LeavesResultsUnchangedAndAddsUp) {
                              t.align_resize_ns, t.extract_ns, t.svm_ns})
       EXPECT_GT(ns, 0);
     EXPECT_LE(t.skin_ns + t.morphology_ns + t.align_resize_ns, t.masks_ns);
-    EXPECT_LE(t.colour_ns + t.face_ns + t.motion_ns + t.masks_ns + t.finish_ns, t.extract_ns);
-    EXPECT_EQ(timing.batch, 1);
-    EXPECT_EQ(timing.classifier, "libsvm (CPU)");
+    // With frames in parallel the mask work's time is summed over the threads that did it.
+    EXPECT_LE(t.colour_ns + t.face_ns + t.motion_ns + (plain_path ? t.masks_ns + t.finish_ns : 0), t.extract_ns);
+    EXPECT_EQ(timing.batch, make_backend("cpu")->make_extractor(params)->batch_size());
+    if (plain_path) EXPECT_EQ(timing.batch, 1);
+    EXPECT_EQ(timing.classifier, "batched SVM (CPU)");
     ASSERT_EQ(timing.frame_seconds.size(), b.frames.size());
     const double per_frame = std::accumulate(timing.frame_seconds.begin(), timing.frame_seconds.end(), 0.0);
     EXPECT_GT(per_frame, 0);
     EXPECT_LE(per_frame, timing.loop_seconds);
-    EXPECT_LE((t.extract_ns + t.svm_ns) * 1e-9, timing.loop_seconds);
+    if (timing.batch == 1) EXPECT_LE((t.extract_ns + t.svm_ns) * 1e-9, timing.loop_seconds);
+    else EXPECT_LE(std::max(t.extract_ns, t.svm_ns) * 1e-9, timing.loop_seconds);  // classified beside extraction
     EXPECT_GT(timing.setup_seconds, 0);
     if (preload) {
       EXPECT_GT(timing.preload_seconds, 0);
@@ -125,7 +134,22 @@ TEST(Bench, ReportsEveryStageAndTheMachine) {
       if (!s.compared_with.empty()) EXPECT_EQ(s.equal, s.frames) << s.key;  // the CPU path is libsvm's
     }
   }
+  // The baseline: each preset again through the plain per-frame pipeline, with the same answers.
+  ASSERT_EQ(rep.plain_runs.size(), 2u);
+  for (size_t i = 0; i < rep.runs.size(); ++i) {
+    EXPECT_EQ(rep.plain_runs[i].preset, rep.runs[i].preset + " plain");
+    EXPECT_EQ(rep.plain_runs[i].batch, 1);
+    EXPECT_GT(rep.plain_runs[i].mean_fps, 0);
+    const PlainComparison& c = rep.runs[i].versus_plain;
+    EXPECT_EQ(c.frames, 41);
+    EXPECT_GE(c.cells_equal * 1000, c.frames * 999) << rep.runs[i].preset;
+    EXPECT_LE(c.cells_equal, c.frames);
+  }
   const std::string table = format_bench(rep);
+  EXPECT_NE(table.find("Baseline: the plain per-frame OpenCV pipeline"), std::string::npos) << table;
+  EXPECT_NE(table.find("speed-up"), std::string::npos) << table;
+  EXPECT_NE(bench_json(rep).find("\"plain_runs\": [\n    {"), std::string::npos);
+  EXPECT_NE(bench_json(rep).find("\"versus_plain\""), std::string::npos);
   for (const char* part : {"Table 5.3", "Table 6.6", rep.machine.cpu.c_str(), "face detection", "skin detection",
                            "background subtraction", "morphology", "align + resize", "SVM (both wrists)", "baseline: libsvm",
                            "default/mod"})

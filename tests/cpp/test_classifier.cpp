@@ -1,7 +1,9 @@
-// The backends' wrist classifiers (Backend::make_classifier): the CPU one is WristModel::predict,
-// row for row; the CUDA one (both SVMs on the GPU, cuda/cuda_classifier.hpp) must give the CPU's
-// cells on the bundled default model over the features of real clips (extracted with the CPU
-// backend), on at least 99.9% of frames. It prints one line per clip and preset and the share:
+// The backends' wrist classifiers (Backend::make_classifier): the libsvm one is WristModel::predict,
+// row for row, and the CPU backend's (the batched SVM) gives its cells (test_batched_svm.cpp has
+// the detailed comparison with libsvm); the CUDA one (both SVMs on the GPU,
+// cuda/cuda_classifier.hpp) must give the CPU's cells on the bundled default model over the
+// features of real clips (extracted with the CPU backend), on at least 99.9% of frames. It prints
+// one line per clip and preset and the share:
 //
 //   [cuda-classifier] CLIP PRESET: N frames, cells equal a/N (right b, left c), max |p diff| d
 //
@@ -27,6 +29,7 @@
 #include "sasl/extract.hpp"
 #include "sasl/model.hpp"
 #include "sasl/video.hpp"
+#include "test_paths.hpp"
 
 #ifdef SASL_HAVE_ZLIB
 #include <zlib.h>
@@ -37,7 +40,7 @@ namespace fs = std::filesystem;
 
 namespace {
 
-const std::string kModel = std::string(SASL_SOURCE_DIR) + "/models/default.saslmodel";
+const std::string kModel = sasl_test::source_dir() + "/models/default.saslmodel";
 
 bool gpu_available() { return cuda_built() && !cuda_devices().empty(); }
 
@@ -49,7 +52,7 @@ std::vector<fs::path> data_dirs() {
   std::vector<fs::path> dirs;
   if (const char* env = std::getenv("SASL_CUDA_CLIPS")) dirs.emplace_back(env);
   dirs.emplace_back("tests/data/generated");
-  dirs.emplace_back(std::string(SASL_SOURCE_DIR) + "/tests/data/generated");
+  dirs.emplace_back(sasl_test::source_dir() + "/tests/data/generated");
   std::vector<fs::path> out;
   std::set<std::string> seen;
   std::error_code ec;
@@ -185,10 +188,10 @@ void expect_same(const WristPrediction& a, const WristPrediction& b, const std::
 
 }  // namespace
 
-TEST(Classifier, CpuClassifierIsWristModelPredict) {
+TEST(Classifier, LibsvmClassifierIsWristModelPredict) {
   if (!fs::exists(kModel)) GTEST_SKIP() << kModel << " not found";
   const WristModel model = WristModel::load(kModel);
-  auto classifier = make_backend("cpu")->make_classifier(model);
+  auto classifier = make_libsvm_classifier(model);
   EXPECT_EQ(classifier->name(), "libsvm (CPU)");
   const int n = 12;
   const std::vector<float> rows = synthetic_rows(n, 5);
@@ -204,11 +207,45 @@ TEST(Classifier, CpuClassifierIsWristModelPredict) {
   EXPECT_THROW(classifier->predict(nullptr, 2, true), Error);
 }
 
+TEST(Classifier, CpuBackendClassifierGivesLibsvmsCells) {
+  if (!fs::exists(kModel)) GTEST_SKIP() << kModel << " not found";
+  const WristModel model = WristModel::load(kModel);
+  auto classifier = make_backend("cpu")->make_classifier(model);
+  EXPECT_EQ(classifier->name(), "batched SVM (CPU)");
+  const int n = 12;
+  const std::vector<float> rows = synthetic_rows(n, 5);
+  for (const bool probabilities : {true, false}) {
+    const std::vector<WristPrediction> batch = classifier->predict(rows.data(), n, probabilities);
+    ASSERT_EQ(batch.size(), static_cast<size_t>(n));
+    for (int r = 0; r < n; ++r) {
+      const std::vector<float> row(rows.begin() + r * 1200, rows.begin() + (r + 1) * 1200);
+      const WristPrediction& a = batch[static_cast<size_t>(r)];
+      const WristPrediction b = model.predict(row, probabilities);
+      EXPECT_EQ(a.right_cell, b.right_cell) << "row " << r;
+      EXPECT_EQ(a.left_cell, b.left_cell) << "row " << r;
+      EXPECT_NEAR(a.right_conf, b.right_conf, 1e-6) << "row " << r;
+      EXPECT_NEAR(a.left_conf, b.left_conf, 1e-6) << "row " << r;
+      ASSERT_EQ(a.right_prob.size(), b.right_prob.size());
+      ASSERT_EQ(a.left_prob.size(), b.left_prob.size());
+      for (size_t c = 0; c < a.right_prob.size(); ++c) EXPECT_NEAR(a.right_prob[c], b.right_prob[c], 1e-9);
+      for (size_t c = 0; c < a.left_prob.size(); ++c) EXPECT_NEAR(a.left_prob[c], b.left_prob[c], 1e-9);
+    }
+  }
+  EXPECT_TRUE(classifier->predict(nullptr, 0, true).empty());
+  EXPECT_THROW(classifier->predict(nullptr, 2, true), Error);
+}
+
 TEST(Classifier, RefusesAModelWithoutSvms) {
   const WristModel empty;
-  auto classifier = make_cpu_classifier(empty);
   const std::vector<float> row(1200, 0.f);
-  EXPECT_THROW(classifier->predict(row.data(), 1, true), Error);
+  for (auto make : {&make_cpu_classifier, &make_libsvm_classifier}) {
+    try {
+      make(empty)->predict(row.data(), 1, true);
+      ADD_FAILURE() << "a CPU classifier should refuse a model without SVMs";
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find("no trained SVMs"), std::string::npos) << e.what();
+    }
+  }
   if (gpu_available()) {
     try {
       make_backend("cuda")->make_classifier(empty)->predict(row.data(), 1, true);

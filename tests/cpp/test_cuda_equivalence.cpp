@@ -5,6 +5,9 @@
 //
 //   [cuda-vs-cpu] CLIP PRESET RUN: N frames, faces equal a/N, processed equal b/N, ...
 //
+// followed, where frames differ, by one line for each of the first ten of them (processed, motion
+// and cleaned pixel counts, CPU and GPU; which masks differ).
+//
 // Where /usr/share/opencv4 is missing, the face cascade is taken from the clips' folder too.
 //
 // Without a CUDA device (or in a build without CUDA) the GPU tests skip; CudaBackend.* checks the
@@ -12,7 +15,8 @@
 //
 // Clips: tests/data/generated/{real,procedural}_*.y4m[.gz] (tools/make_cuda_test_data.sh writes
 // them; the GPU machine has no videoio, so the real .mp4 clips travel as .y4m), looked for under
-// $SASL_CUDA_CLIPS, ./tests/data/generated and the source tree; SASL_SHARED_DIR/real/*.mp4 where
+// $SASL_CUDA_CLIPS, ./tests/data/generated and the source tree ($SASL_SOURCE_DIR where set, else the
+// build's; test_paths.hpp); SASL_SHARED_DIR/real/*.mp4 where
 // OpenCV can read them and no .y4m of the same clip was found; and synthetic clips made here from
 // the astronaut photograph (SASL_ASTRONAUT_PNG, or tests/data/generated/astronaut.png).
 #include <gtest/gtest.h>
@@ -28,6 +32,7 @@
 #include <map>
 #include <random>
 #include <set>
+#include <sstream>
 #include <string>
 #include <vector>
 
@@ -39,10 +44,12 @@
 #include "sasl/params.hpp"
 #include "sasl/stages.hpp"
 #include "sasl/video.hpp"
+#include "test_paths.hpp"
 
 #ifdef SASL_HAVE_CUDA
 #include "cuda_backend.hpp"
 #endif
+#include "../../cuda/pixel_ops.hpp"  // px::block_mean: the area kernel's arithmetic, for the mismatch report
 #ifdef SASL_HAVE_ZLIB
 #include <zlib.h>
 #endif
@@ -73,7 +80,7 @@ std::vector<fs::path> data_dirs() {
   std::vector<fs::path> dirs;
   if (const char* env = std::getenv("SASL_CUDA_CLIPS")) dirs.emplace_back(env);
   dirs.emplace_back("tests/data/generated");
-  dirs.emplace_back(std::string(SASL_SOURCE_DIR) + "/tests/data/generated");
+  dirs.emplace_back(sasl_test::source_dir() + "/tests/data/generated");
   std::vector<fs::path> out;
   std::set<std::string> seen;
   for (const auto& d : dirs) {
@@ -217,33 +224,59 @@ Clip synthetic_clip(const cv::Mat& face_photo, cv::Size size, int frames, unsign
 
 const char* const kMaskNames[] = {"skin", "motion", "moving_skin", "cleaned", "features"};
 
+// One frame's values in a mode and on the CPU (listed by the report where they differ).
+struct FrameDiff {
+  int frame = 0;
+  bool stages = false;  // the mode asked for this frame's stage images
+  bool face_equal = true;
+  bool processed_cpu = false, processed_gpu = false;
+  int motion_cpu = 0, motion_gpu = 0, cleaned_cpu = 0, cleaned_gpu = 0;
+  int feature_diff = 0;  // max |difference| of the features; -1: present on one side only
+  long long mask_px[5] = {};
+};
+
+constexpr int kListedFrames = 10;  // differing frames listed per clip / preset / mode
+
 struct Tally {
   int frames = 0, faces = 0, processed = 0, motion_px = 0, cleaned_px = 0, feature_presence = 0;
   int max_feature_diff = 0;
   int stage_frames = 0;
   long long mask_px[5] = {};
   int first_bad_frame = -1;
+  std::map<int, FrameDiff> rows;  // every frame's values, CPU and GPU
+  std::set<int> differing;        // the frames that differ (the report lists the first few)
 
   void bad(int frame) {
     if (first_bad_frame < 0) first_bad_frame = frame;
   }
-  void add(const FrameFeatures& ref, const FrameFeatures& got) {
+  void add(const FrameFeatures& ref, const FrameFeatures& got, bool stages = false) {
     ++frames;
     const bool face = ref.face_found == got.face_found && ref.face == got.face && ref.face_used == got.face_used;
     faces += face;
     processed += ref.processed == got.processed;
     motion_px += ref.motion_pixels == got.motion_pixels;
     cleaned_px += ref.cleaned_pixels == got.cleaned_pixels;
+    int feature_diff = 0;
     if (ref.features.empty() != got.features.empty()) {
       ++feature_presence;
-      bad(ref.frame);
+      feature_diff = -1;
     } else if (!ref.features.empty()) {
-      const int d = static_cast<int>(cv::norm(ref.features, got.features, cv::NORM_INF));
-      max_feature_diff = std::max(max_feature_diff, d);
+      feature_diff = static_cast<int>(cv::norm(ref.features, got.features, cv::NORM_INF));
+      max_feature_diff = std::max(max_feature_diff, feature_diff);
     }
+    FrameDiff& d = rows[ref.frame];
+    d.frame = ref.frame;
+    d.stages = stages;
+    d.face_equal = face;
+    d.processed_cpu = ref.processed, d.processed_gpu = got.processed;
+    d.motion_cpu = ref.motion_pixels, d.motion_gpu = got.motion_pixels;
+    d.cleaned_cpu = ref.cleaned_pixels, d.cleaned_gpu = got.cleaned_pixels;
+    d.feature_diff = feature_diff;
     if (!face || ref.processed != got.processed || ref.motion_pixels != got.motion_pixels ||
-        ref.cleaned_pixels != got.cleaned_pixels)
+        ref.cleaned_pixels != got.cleaned_pixels || feature_diff != 0) {
       bad(ref.frame);
+      differing.insert(ref.frame);
+    }
   }
   static long long mismatch(const cv::Mat& a, const cv::Mat& b) {
     if (a.empty() && b.empty()) return 0;
@@ -260,7 +293,14 @@ struct Tally {
     for (int i = 0; i < 5; ++i) {
       const long long m = mismatch(*r[i], *g[i]);
       mask_px[i] += m;
-      if (m) bad(frame);
+      if (m) {
+        bad(frame);
+        differing.insert(frame);
+        FrameDiff& d = rows[frame];  // add() has filled in the frame's counts
+        d.frame = frame;
+        d.stages = true;
+        d.mask_px[i] = m;
+      }
     }
   }
   void report(const std::string& clip, const std::string& preset, const std::string& run) const {
@@ -274,6 +314,25 @@ struct Tally {
     }
     if (first_bad_frame >= 0) std::printf(", first differing frame %d", first_bad_frame);
     std::printf("\n");
+    // Per differing frame (first few): processed, motion and cleaned pixel counts, CPU / GPU.
+    int listed = 0;
+    for (const int frame : differing) {
+      if (listed++ == kListedFrames) {
+        std::printf("[cuda-vs-cpu]   ... %zu differing frames in all\n", differing.size());
+        break;
+      }
+      const auto it = rows.find(frame);
+      const FrameDiff d = it != rows.end() ? it->second : FrameDiff{};
+      std::printf("[cuda-vs-cpu]   frame %d%s: processed cpu %d gpu %d, motion px cpu %d gpu %d, cleaned px cpu %d gpu %d",
+                  frame, d.stages ? " (stage images)" : "", d.processed_cpu, d.processed_gpu, d.motion_cpu, d.motion_gpu,
+                  d.cleaned_cpu, d.cleaned_gpu);
+      if (!d.face_equal) std::printf(", faces differ");
+      if (d.feature_diff < 0) std::printf(", features present on one side only");
+      else if (d.feature_diff > 0) std::printf(", features differ by up to %d", d.feature_diff);
+      for (int i = 0; i < 5; ++i)
+        if (d.mask_px[i]) std::printf(", %s mask %lld px", kMaskNames[i], d.mask_px[i]);
+      std::printf("\n");
+    }
     std::fflush(stdout);
   }
   void expect_ok(const std::string& what) const {
@@ -299,7 +358,9 @@ std::unique_ptr<Extractor> cuda_extractor(const ExtractionParams& p, bool graphs
   return make_cuda_backend(o)->make_extractor(p);
 }
 
-// One clip, one parameter set: the CPU once, the CUDA backend in several modes beside it.
+// One clip, one parameter set: the CPU once (with stage images on every frame: the reference for
+// every mode, see CudaEquivalence.CpuResultsDoNotDependOnStageImages), the CUDA backend in several
+// modes beside it.
 //   latency+stages   process(frame, &stages) on every frame (graphs): every mask compared
 //   batch8           process_batch, 8 frames in flight, graphs, no stage images
 //   batch3-nograph   process_batch, 3 in flight, launches without graphs, stage images on every 5th frame
@@ -337,7 +398,7 @@ void compare_clip(const Clip& clip, const ExtractionParams& params, const std::s
       if ((first + i) % 5 == 0) want[i] = &st[i];
     const auto got = batch3->process_batch(pending3, want);
     for (size_t i = 0; i < got.size(); ++i) {
-      t_batch3.add(reference[first + i], got[i]);
+      t_batch3.add(reference[first + i], got[i], want[i] != nullptr);
       if (want[i]) {
         t_batch3.add_stages(static_cast<int>(first + i), reference_stages.at(static_cast<int>(first + i)), st[i]);
         reference_stages.erase(static_cast<int>(first + i));
@@ -356,7 +417,7 @@ void compare_clip(const Clip& clip, const ExtractionParams& params, const std::s
     if (i % 5 == 0) reference_stages[static_cast<int>(i)] = st_cpu;
 
     const FrameFeatures got = latency_stages->process(frame, &st_gpu);
-    t_stages.add(ref, got);
+    t_stages.add(ref, got, true);
     t_stages.add_stages(static_cast<int>(i), st_cpu, st_gpu);
     if (latency) t_latency.add(ref, latency->process(frame));
 
@@ -393,6 +454,44 @@ void compare_clip(const Clip& clip, const ExtractionParams& params, const std::s
   EXPECT_EQ(t_batch3.frames, static_cast<int>(clip.frames.size()));
 }
 
+// A failed area resize, explained: how many output pixels differ, the rows and columns they are in,
+// and for the first few the GPU's value, OpenCV's and the kernel's own arithmetic run here on the
+// host (px::block_mean, the function the kernel calls). GPU != host: the kernel did not see the
+// image it was given (an upload not finished, a wrong offset) or is not this code; host != OpenCV:
+// the arithmetic (rounding) is wrong.
+std::string area_mismatch(const cv::Mat& img, const cv::Mat& got, const cv::Mat& want, int bx, int by) {
+  const float inv_area = 1.f / static_cast<float>(bx * by);
+  std::string rows, cols, first;
+  std::set<int> bad_rows, bad_cols;
+  int bad = 0, host_vs_opencv = 0, gpu_vs_host = 0;
+  for (int oy = 0; oy < want.rows; ++oy)
+    for (int ox = 0; ox < want.cols; ++ox) {
+      const int host = px::block_mean(img.data, img.step, ox, oy, bx, by, inv_area);
+      const int g = got.at<uchar>(oy, ox), w = want.at<uchar>(oy, ox);
+      host_vs_opencv += host != w;
+      gpu_vs_host += g != host;
+      if (g == w) continue;
+      ++bad;
+      bad_rows.insert(oy);
+      bad_cols.insert(ox);
+      if (bad <= 8) {
+        int sum = 0;
+        for (int y = 0; y < by; ++y)
+          for (int x = 0; x < bx; ++x) sum += img.at<uchar>(oy * by + y, ox * bx + x);
+        first += " (" + std::to_string(ox) + "," + std::to_string(oy) + ") gpu " + std::to_string(g) + " opencv " +
+                 std::to_string(w) + " host " + std::to_string(host) + " sum " + std::to_string(sum) + ";";
+      }
+    }
+  for (int r : bad_rows) rows += " " + std::to_string(r);
+  for (int c : bad_cols) cols += " " + std::to_string(c);
+  std::ostringstream o;
+  o << img.cols << "x" << img.rows << " -> " << want.cols << "x" << want.rows << " (blocks " << bx << "x" << by
+    << "): " << bad << " of " << want.total() << " pixels differ; the kernel's arithmetic on the host differs from "
+    << "OpenCV in " << host_vs_opencv << " and the GPU from it in " << gpu_vs_host << "; rows" << rows << "; columns"
+    << cols << ";" << first;
+  return o.str();
+}
+
 void compare_presets(const Clip& clip, bool all_modes) {
   for (const Preset preset : {Preset::Orig, Preset::Mod, Preset::Default})
     compare_clip(clip, ExtractionParams::for_preset(preset), preset_name(preset), all_modes);
@@ -425,6 +524,78 @@ TEST(CudaBackend, OfferedOnlyWithADeviceElseAClearError) {
   for (const auto& d : devices)
     std::printf("[cuda] device %d: %s, %.1f GiB, compute %d.%d\n", d.index, d.name.c_str(), d.memory_bytes / 1073741824.0,
                 d.compute_major, d.compute_minor);
+}
+
+// compare_clip's CPU reference has stage images on every frame, while the batch modes ask for them on
+// no frame or some: a fair comparison only because a frame's results do not depend on whether its
+// stage images were asked for (a frame that is not processed runs the mask stages for its images
+// only, and its cleaned_pixels stays 0). Until that rule, the CPU gave such frames (motion below the
+// gate, the default preset's dilated motion) their cleaned count with stage images and 0 without,
+// and the batch modes "differed" on exactly those frames. Needs no GPU.
+TEST(CudaEquivalence, CpuResultsDoNotDependOnStageImages) {
+  Clip clip;
+  for (const auto& f : generated_files("real_"))
+    if (clip_name(f) == "real_asl_soup_320x240") {
+      clip.name = clip_name(f);
+      clip.frames = read_clip(f);
+    }
+  const fs::path mp4 = fs::path(SASL_SHARED_DIR) / "real" / "asl_soup_320x240.mp4";
+  std::error_code ec;
+  if (clip.frames.empty() && !std::string(SASL_SHARED_DIR).empty() && fs::exists(mp4, ec)) {
+    try {
+      clip.name = "asl_soup_320x240";
+      clip.frames = read_clip(mp4);
+    } catch (const Error&) {
+      clip.frames.clear();  // no videoio here
+    }
+  }
+  if (clip.frames.empty()) {
+    const cv::Mat photo = astronaut();
+    if (photo.empty()) GTEST_SKIP() << "neither the asl_soup clip nor astronaut.png found";
+    clip = synthetic_clip(photo, {320, 240}, 30, 3);
+  }
+  for (const Preset preset : {Preset::Default, Preset::Mod, Preset::Orig}) {
+    const ExtractionParams p = with_cascade(ExtractionParams::for_preset(preset));
+    auto with_stages = make_backend("cpu")->make_extractor(p);
+    auto without = make_backend("cpu")->make_extractor(p);
+    std::vector<FrameFeatures> all, none;
+    for (const cv::Mat& frame : clip.frames) {
+      StageImages st;
+      all.push_back(with_stages->process(frame, &st));
+      none.push_back(without->process(frame));
+    }
+    // process_batch with stage images on every third frame, and without any.
+    std::vector<StageImages> st(clip.frames.size());
+    std::vector<StageImages*> some(clip.frames.size(), nullptr);
+    for (size_t i = 0; i < some.size(); i += 3) some[i] = &st[i];
+    const auto batch_some = make_backend("cpu")->make_extractor(p)->process_batch(clip.frames, some);
+    const auto batch_none = make_backend("cpu")->make_extractor(p)->process_batch(clip.frames);
+    ASSERT_EQ(batch_some.size(), clip.frames.size());
+    ASSERT_EQ(batch_none.size(), clip.frames.size());
+    int processed = 0, unprocessed_with_motion = 0;
+    Tally t_all, t_some, t_batch;  // "gpu" in their lines is the run named, "cpu" the one without stage images
+    for (size_t i = 0; i < clip.frames.size(); ++i) {
+      const FrameFeatures& want = none[i];
+      processed += want.processed;
+      unprocessed_with_motion += !want.processed && want.motion_pixels > 0;
+      t_all.add(want, all[i], true);
+      t_some.add(want, batch_some[i], some[i] != nullptr);
+      t_batch.add(want, batch_none[i]);
+      if (!want.processed) EXPECT_EQ(want.cleaned_pixels, 0) << clip.name << " frame " << i;
+    }
+    std::printf("[cuda-vs-cpu] %s %s: CPU with and without stage images, %zu frames, %d processed, %d not processed "
+                "with motion\n",
+                clip.name.c_str(), preset_name(preset), clip.frames.size(), processed, unprocessed_with_motion);
+    const std::string what = clip.name + " " + preset_name(preset);
+    for (const auto& [t, run] : {std::pair<const Tally*, const char*>{&t_all, "cpu process+stages"},
+                                 {&t_some, "cpu batch+stages/3"},
+                                 {&t_batch, "cpu batch"}}) {
+      t->report(clip.name, preset_name(preset), run);
+      t->expect_ok(what + " " + run);
+      EXPECT_EQ(t->max_feature_diff, 0) << what << " " << run;
+      EXPECT_TRUE(t->differing.empty()) << what << " " << run;
+    }
+  }
 }
 
 #ifdef SASL_HAVE_CUDA
@@ -473,13 +644,44 @@ TEST(CudaKernels, MorphologyMatchesOpenCv) {
   EXPECT_EQ(cv::countNonZero(got != want), 0);
 }
 
+// Every integer block the backend resizes on the GPU (all but 2x2, which OpenCV rounds in its own
+// SIMD code and the backend leaves to the host), on random and on binary images, against
+// cv::resize(INTER_AREA); on a mismatch, area_mismatch() says where and what each side computed.
 TEST(CudaKernels, AreaResizeMatchesOpenCv) {
   SKIP_WITHOUT_GPU();
-  for (const cv::Size src : {cv::Size(640, 480), cv::Size(320, 240), cv::Size(640, 360), cv::Size(1280, 720),
-                             cv::Size(360, 270)}) {
-    cv::Mat img(src, CV_8U);
-    cv::randu(img, 0, 256);
-    EXPECT_EQ(cv::countNonZero(cuda_kernels::area_resize(img, 40, 30) != stages::area_resize(img, 40, 30)), 0) << src;
+  struct Case {
+    cv::Size src;
+    int w, h;
+  };
+  // The frame sizes first (random and binary images each), then a sweep of block shapes (one image
+  // each, random or binary in turn; the host reference checks every shape up to 32x32 against OpenCV,
+  // this checks the kernel computes what the host reference does). Few enough launches for the
+  // compute-sanitizer runs, which include this test.
+  const size_t named = 9;
+  std::vector<Case> cases = {{{640, 480}, 40, 30},  {{320, 240}, 40, 30},   {{640, 360}, 40, 30},
+                             {{1280, 720}, 40, 30}, {{360, 270}, 40, 30},   {{1920, 1080}, 40, 30},
+                             {{3840, 2160}, 40, 30}, {{1280, 720}, 64, 48}, {{1288, 720}, 7, 5}};
+  for (int bx = 1; bx <= 24; ++bx)
+    for (const int by : {1, 2, 3, 4, 5, 7, 9, 12, 16, 24})
+      if (bx != 2 || by != 2) cases.push_back({{40 * bx, 30 * by}, 40, 30});
+  for (int b = 25; b <= 64; b += 13) cases.push_back({{13 * b, 11 * (b + 1)}, 13, 11});
+  std::mt19937 rng(11);
+  int failures = 0;
+  for (size_t ci = 0; ci < cases.size(); ++ci) {
+    const Case& c = cases[ci];
+    int bx = 0, by = 0;
+    ASSERT_TRUE(stages::area_resize_is_block_mean(c.src, c.w, c.h, bx, by)) << c.src << " -> " << c.w << "x" << c.h;
+    const std::vector<int> kinds = ci < named ? std::vector<int>{0, 1} : std::vector<int>{static_cast<int>(ci % 2)};
+    for (const int binary : kinds) {
+      cv::Mat img(c.src, CV_8U);
+      cv::randu(img, 0, 256);
+      if (binary) cv::threshold(img, img, static_cast<double>(rng() % 256), 255, cv::THRESH_BINARY);
+      const cv::Mat got = cuda_kernels::area_resize(img, c.w, c.h);
+      const cv::Mat want = stages::area_resize(img, c.w, c.h);
+      const int bad = cv::countNonZero(got != want);
+      if (bad && failures++ < 5) ADD_FAILURE() << area_mismatch(img, got, want, bx, by);
+      EXPECT_EQ(bad, 0) << c.src << " -> " << c.w << "x" << c.h << (binary ? " binary" : " random");
+    }
   }
 }
 

@@ -33,6 +33,7 @@
 #include "sasl/error.hpp"
 #include "sasl/extract.hpp"
 #include "sasl/video.hpp"
+#include "test_paths.hpp"
 
 #ifdef SASL_HAVE_ZLIB
 #include <zlib.h>
@@ -72,7 +73,7 @@ std::vector<fs::path> clip_dirs() {
   for (const char* env : {"SASL_FACE_CLIPS", "SASL_CUDA_CLIPS"})
     if (const char* v = std::getenv(env)) dirs.emplace_back(v);
   dirs.emplace_back("tests/data/generated");
-  dirs.emplace_back(fs::path(SASL_SOURCE_DIR) / "tests" / "data" / "generated");
+  dirs.emplace_back(fs::path(sasl_test::source_dir()) / "tests" / "data" / "generated");
   if (std::string(SASL_SHARED_DIR).size()) dirs.emplace_back(fs::path(SASL_SHARED_DIR) / "real");
   return dirs;
 }

@@ -7,6 +7,7 @@
 // (where cuda/ is not on the include path) tests it too.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cstdio>
 #include <random>
 #include <string>
@@ -226,15 +227,75 @@ TEST(CudaReference, AreaBlockMeanMatchesOpenCv) {
       const cv::Mat want = stages::area_resize(img, c.w, c.h);
       cv::Mat got(c.h, c.w, CV_8U);
       for (int oy = 0; oy < c.h; ++oy)
-        for (int ox = 0; ox < c.w; ++ox) {
-          int sum = 0;
-          for (int y = 0; y < by; ++y)
-            for (int x = 0; x < bx; ++x) sum += img.at<uchar>(oy * by + y, ox * bx + x);
-          got.at<uchar>(oy, ox) = px::area_mean(sum, inv_area);
-        }
+        for (int ox = 0; ox < c.w; ++ox) got.at<uchar>(oy, ox) = px::block_mean(img.data, img.step, ox, oy, bx, by, inv_area);
       EXPECT_EQ(cv::countNonZero(want != got), 0) << c.src << " -> " << c.w << "x" << c.h << " seed " << seed;
     }
   }
+}
+
+// The same for every block the kernel is given, bx and by 1..32 (all but 2x2, which OpenCV rounds
+// in SIMD code as (sum + 2) >> 2 and the backend resizes on the host), a few bigger ones and other
+// output sizes; random images, binary ones, and ones whose block sums land on or next to the
+// rounding ties (sum = (k + 1/2) area and one either side), where a different rounding would show.
+TEST(CudaReference, AreaBlockMeanMatchesOpenCvForEveryBlock) {
+  struct Case {
+    int bx, by, w, h;
+  };
+  std::vector<Case> cases;
+  for (int bx = 1; bx <= 32; ++bx)
+    for (int by = 1; by <= 32; ++by) cases.push_back({bx, by, 8, 6});
+  for (const int b : {40, 48, 64, 96, 100, 128}) cases.push_back({b, b * 3 / 4, 5, 4});
+  cases.push_back({32, 24, 40, 30});  // 1280x720 -> 40x30
+  cases.push_back({96, 72, 40, 30});  // 3840x2160 -> 40x30
+  cases.push_back({7, 9, 13, 11});
+  std::mt19937 rng(5);
+  long long pixels = 0;
+  int checked = 0;
+  for (const Case& c : cases) {
+    const cv::Size src(c.bx * c.w, c.by * c.h);
+    int bx = 0, by = 0;
+    const bool block = stages::area_resize_is_block_mean(src, c.w, c.h, bx, by);
+    if (c.bx == 2 && c.by == 2) {
+      EXPECT_FALSE(block) << "2x2 must stay on the host";
+      continue;
+    }
+    ASSERT_TRUE(block) << src << " -> " << c.w << "x" << c.h;
+    ASSERT_EQ(bx, c.bx);
+    ASSERT_EQ(by, c.by);
+    const int area = bx * by;
+    const float inv_area = 1.f / static_cast<float>(area);
+    for (int kind = 0; kind < 3; ++kind) {
+      cv::Mat img(src, CV_8U);
+      cv::randu(img, 0, 256);
+      if (kind == 1) cv::threshold(img, img, static_cast<double>(rng() % 256), 255, cv::THRESH_BINARY);
+      if (kind == 2) {
+        // Each block: a random target sum near a tie, spread over the block's pixels.
+        for (int oy = 0; oy < c.h; ++oy)
+          for (int ox = 0; ox < c.w; ++ox) {
+            const int k = static_cast<int>(rng() % 255);
+            int target = area % 2 == 0 ? k * area + area / 2 : k * area + (area - 1) / 2 + static_cast<int>(rng() % 2);
+            target += static_cast<int>(rng() % 3) - 1;
+            target = std::max(0, std::min(255 * area, target));
+            for (int y = 0; y < by; ++y)
+              for (int x = 0; x < bx; ++x) {
+                const int left = bx * by - (y * bx + x);  // pixels still to fill, this one included
+                const int v = std::min(255, (target + left - 1) / left);
+                img.at<uchar>(oy * by + y, ox * bx + x) = static_cast<uchar>(v);
+                target -= v;
+              }
+          }
+      }
+      const cv::Mat want = stages::area_resize(img, c.w, c.h);
+      cv::Mat got(c.h, c.w, CV_8U);
+      for (int oy = 0; oy < c.h; ++oy)
+        for (int ox = 0; ox < c.w; ++ox) got.at<uchar>(oy, ox) = px::block_mean(img.data, img.step, ox, oy, bx, by, inv_area);
+      ASSERT_EQ(cv::countNonZero(want != got), 0) << src << " -> " << c.w << "x" << c.h << " kind " << kind;
+      pixels += static_cast<long long>(want.total());
+      ++checked;
+    }
+  }
+  std::printf("[area resize] host emulation of the kernel = cv::resize(INTER_AREA) on %d images, %lld output pixels\n",
+              checked, pixels);
 }
 
 // The backend's skin decision (hue table from the patch, then the gate) against skin_mask().

@@ -131,7 +131,7 @@ def test_bench_prints_tables_and_writes_json(sasl_bin, tmp_path, mode):
     clip = real_clip("asl_soup_320x240.mp4")
     r = run_sasl("bench", clip, "--model", MODEL, "--preset", "orig,mod", "--repeat", "1", mode, "--json", out)
     for part in ("machine:", "Table 5.3", "Table 6.6", "face detection", "background subtraction", "align + resize",
-                 "SVM (both wrists)", "mod/orig", "baseline: libsvm svm_predict", "ours: libsvm (CPU)"):
+                 "SVM (both wrists)", "mod/orig", "baseline: libsvm svm_predict", "ours: batched SVM (CPU)"):
         assert part in r.stdout, part
     data = json.loads(out.read_text())
     assert not list(tmp_path.glob("bench.json.tmp*"))

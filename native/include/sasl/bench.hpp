@@ -38,6 +38,7 @@ struct BenchOptions {
   int repeat = 3;        // runs per video and preset; figures are medians over them
   int max_batch = 0;     // AnalysisOptions::max_batch (0 = the backend's choice, 1 = frame by frame)
   bool baselines = true; // SVM paths compared on the processed frames' features (needs a model)
+  bool plain_baseline = true;  // each preset also through the plain per-frame pipeline (ExtractionParams::plain)
   std::function<void(const std::string&)> log;  // one line per run, for progress; may be empty
 };
 
@@ -65,6 +66,14 @@ struct SvmPathRate {
   double fps() const { return seconds > 0 ? frames / seconds : 0; }
 };
 
+// The optimised path's answers against the plain path's on the same video, frame by frame.
+struct PlainComparison {
+  long long frames = 0;          // 0: no plain run
+  long long faces_equal = 0;     // face found, face box and face used all equal
+  long long features_equal = 0;  // processed, cleaned pixel count and 40x30 features all equal
+  long long cells_equal = 0;     // both wrists' cells equal (0 cells on both without a model)
+};
+
 // One video with one preset: medians over the repeats.
 struct BenchRun {
   std::string video, preset;
@@ -79,6 +88,7 @@ struct BenchRun {
   std::vector<double> run_mean_fps;  // each repeat's mean fps, in order
   StageTimes stages;                 // each field the median over the repeats
   std::vector<SvmPathRate> svm;      // empty without a model or with baselines off
+  PlainComparison versus_plain;      // against the plain run of the same video and preset
 };
 
 struct BenchReport {
@@ -87,6 +97,9 @@ struct BenchReport {
   bool preload = true;
   int repeat = 3, max_batch = 0;
   std::vector<BenchRun> runs;  // video-major, then preset
+  // The baseline: each run again through the plain per-frame OpenCV pipeline (labels "<preset> plain"),
+  // in the same order as runs; empty with plain_baseline off.
+  std::vector<BenchRun> plain_runs;
   std::vector<std::string> presets;
 };
 

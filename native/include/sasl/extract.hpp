@@ -20,7 +20,7 @@ struct FrameFeatures {
   cv::Rect face_used;        // face the frame was processed with (detected, or the last one found)
   int motion_pixels = 0;     // pixels in the background-subtraction result
   bool processed = false;    // passed the motion gate and had a face to work with
-  int cleaned_pixels = 0;    // pixels left after morphology
+  int cleaned_pixels = 0;    // pixels left after morphology (0 when not processed, stage images or not)
   cv::Mat features;          // feature_height x feature_width CV_8U (0..255); empty when not processed
 };
 
@@ -63,9 +63,13 @@ class Backend {
   virtual ~Backend() = default;
   virtual std::string name() const = 0;
   virtual std::unique_ptr<Extractor> make_extractor(const ExtractionParams& params) const = 0;
-  // The wrist classifier this backend predicts with (model must outlive it). The default is libsvm
-  // on the host (make_cpu_classifier); the CUDA backend evaluates both SVMs on the GPU.
+  // The wrist classifier this backend predicts with (model must outlive it). The default is the
+  // batched SVM on the host (make_cpu_classifier); the CUDA backend evaluates both SVMs on the GPU.
   virtual std::unique_ptr<Classifier> make_classifier(const WristModel& model) const;
+  // Whether analyse_video may classify one batch of frames on a thread of its own while the next
+  // batch is extracted. The CPU backend's classifier and extraction share the cores and gain from
+  // it; the CUDA backend keeps its device work on one thread.
+  virtual bool classify_beside_extraction() const { return false; }
 };
 
 struct DeviceInfo {

@@ -33,6 +33,10 @@ struct GridSearch {
   // Search on every Nth training sample only (1 = all); the final fit uses every sample. Training
   // time grows about with the square of the sample count, and consecutive frames are nearly alike.
   int subsample = 1;
+  // The kernel is computed once per gamma and shared by every C and fold while its tables take at
+  // most this much memory (32 bytes x samples^2: 2,000 samples take 122 MB, the default allows
+  // 8,191); larger problems, or 0, take the plain RBF path. Same results either way (grid_search.hpp).
+  double kernel_memory_mb = 2048;
 };
 
 struct WristPrediction {
@@ -74,7 +78,8 @@ class WristModel {
 };
 
 // Both wrists' cells for a batch of feature vectors: what a backend predicts with
-// (Backend::make_classifier). Results equal WristModel::predict on each row.
+// (Backend::make_classifier). Cells equal WristModel::predict's on each row, probabilities to
+// rounding.
 class Classifier {
  public:
   virtual ~Classifier() = default;

@@ -26,6 +26,13 @@ struct ExtractionParams {
   double face_scale_step = 1.1;      // scale factor between search window sizes
   int face_min_neighbors = 3;        // detections to group before a face counts
   bool face_reuse_last = true;       // a frame without a face uses the last face found
+  int face_size_window = 0;          // frames: the face box's size for the grid and the nose patch is the
+                                     // median over the last this many detections (0, 1: the detection's own)
+  // face tracking: search near the previous frame's face instead of the whole frame (not with plain)
+  bool face_track = true;            // on; a whole-frame search when the local one finds no face
+  double face_track_margin = 0.5;    // search region: the previous face grown by this many face widths per side
+  double face_track_size = 2.0;      // window sides from the previous face width / this to x this
+  int face_track_every = 30;         // a whole-frame search at least every this many frames (1 = every frame)
   // skin (nose hue histogram back-projection)
   double nose_patch = 10;            // nose patch side, px at 640x480
   double nose_patch_face = 0;        // nose patch side as a fraction of face width; 0 = use nose_patch
@@ -54,8 +61,14 @@ struct ExtractionParams {
   double reference_face_width = 120; // face width (px at 640x480) that the sizes above are meant for
   // normalisation and features
   bool align_faces = true;           // shift so the face lines up with the first frame's face
+  bool grid_features = false;        // features from the wrist grid's area around the face (scaled with the
+                                     // face) instead of the whole frame; align_faces is then not needed
   int feature_width = 40;
   int feature_height = 30;
+  // speed: how the answers are computed
+  bool plain = false;                // the plain per-frame OpenCV pipeline (the benchmark's baseline): whole-frame
+                                     // face search every frame, one OpenCV call per stage, one frame at a time
+  int threads = 0;                   // CPU backend: threads working on frames in parallel; 0 = one per core
 
   static ExtractionParams for_preset(Preset p);
   Preset preset = Preset::Default;   // what for_preset() started from (informational)
@@ -67,7 +80,7 @@ struct ParamInfo {
   const char* name;
   ParamKind kind;
   const char* unit;
-  const char* group;    // face, skin, motion, gate, morphology, features
+  const char* group;    // face, skin, motion, gate, morphology, features, speed
   const char* help;
   double min, max;      // numeric range (ignored for Bool/String)
   const char* choices;  // Enum only: "mog2,diff" (index = value)

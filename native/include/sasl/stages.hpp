@@ -40,6 +40,14 @@ cv::Mat shift_image(const cv::Mat& img, int dx, int dy);
 // Pixel-area resize (cv::INTER_AREA), the thesis's `convert` equivalent.
 cv::Mat area_resize(const cv::Mat& img, int width, int height);
 
+// The wrist grid's rectangle around a face (GridParams' defaults), in whole pixels.
+cv::Rect grid_region(const cv::Rect& face);
+// The mask inside grid_region(face) (zero outside the image), area-resized to width x height.
+cv::Mat grid_area_resize(const cv::Mat& mask, const cv::Rect& face, int width, int height);
+// The feature image of a cleaned mask: with p.grid_features the grid's region around face_used,
+// else the whole frame, shifted by `shift` first when p.align_faces (cleaned is shifted in place).
+cv::Mat feature_image(cv::Mat& cleaned, const cv::Rect& face_used, cv::Point shift, const ExtractionParams& p);
+
 // True when cv::resize(INTER_AREA) from src to width x height takes OpenCV's integer-ratio path
 // (each output pixel the rounded mean of a block_x x block_y block) and that path rounds as
 // saturate_cast<uchar>(sum * (1.f / area)); false for non-integer ratios and for 2x2, where

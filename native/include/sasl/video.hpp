@@ -21,6 +21,11 @@ class FrameSource {
 // Throws sasl::Error with one clear line for a missing, unreadable, empty or non-video file.
 std::unique_ptr<FrameSource> open_video(const std::string& path, bool preload = false);
 
+// Decodes ahead on a thread of its own, up to `frames` frames, so that decoding overlaps the work
+// on the frames already read. Frames come out in order, each in memory of its own (a frame stays
+// valid after the next is read); an error of the stream is thrown by the next() that reaches it.
+std::unique_ptr<FrameSource> read_ahead(std::unique_ptr<FrameSource> source, int frames);
+
 // Writes frames as .y4m in 4:4:4 (no chroma subsampling, so a BGR -> y4m -> BGR round trip is
 // off by rounding only). Used by tools and tests.
 class Y4mWriter {

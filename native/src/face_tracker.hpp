@@ -1,0 +1,57 @@
+// Face tracking (issue 6): search near the previous frame's face instead of the whole frame.
+//
+// A face rarely moves far or changes size much from one frame to the next, so the search looks at
+// the windows inside the previous face grown by face_track_margin face widths on every side, with
+// window sides from the previous width / face_track_size to x face_track_size. It runs the
+// preset's search (pipeline::find_biggest_face: the same bands, the same stop rule) with the
+// host port of OpenCV's scan (cascade_scan.hpp), which finds exactly the raw hits the whole-frame
+// scan finds in that region; grouping them gives the whole-frame answer unless a bigger face (or
+// false detection) lies outside the region or the size range. A whole-frame search (OpenCV's own
+// detectMultiScale, the plain path's call) runs when there is no previous face, when the local
+// search finds none, and at least every face_track_every frames, so such a difference lasts a few
+// frames at most.
+//
+// Internal to the native library and the CUDA backend; not installed.
+#pragma once
+#include <memory>
+
+#include "cascade_scan.hpp"
+#include "pipeline.hpp"
+
+namespace sasl {
+class TaskPool;
+}
+
+namespace sasl::pipeline {
+
+class FaceTracker final : public FaceDetector {
+ public:
+  // whole: the whole-frame detector (OpenCV's cascade); cascade: the same cascade for the port.
+  FaceTracker(const ExtractionParams& p, std::unique_ptr<FaceDetector> whole, cuda::cascade::Cascade cascade);
+  bool detect(const GreyFrame& grey, cv::Rect& face) override;
+  // From now on, scan the local search's scales on this pool's threads too (the thread calling
+  // detect() takes part; null: on that thread alone). The hits, and so the faces, are the same.
+  void share_work(TaskPool* pool) { pool_ = pool; }
+
+  // What the searches did so far (tests, diagnostics).
+  int local_searches() const { return local_searches_; }  // frames searched near the previous face
+  int local_misses() const { return local_misses_; }      // of those, frames where it found none
+  int whole_searches() const { return whole_searches_; }  // whole-frame searches
+
+ private:
+  bool search_near(const cv::Mat& grey, const cv::Rect& previous, cv::Rect& face);
+  void scan(const cv::Mat& grey, const std::vector<cuda::cascade::Layer>& layers, const cv::Rect& region);
+
+  ExtractionParams p_;
+  std::unique_ptr<FaceDetector> whole_;
+  cuda::cascade::Cascade cascade_;
+  TaskPool* pool_ = nullptr;
+  std::vector<cuda::cascade::ScanBuffers> buffers_;  // one per scale scanned at once
+  std::vector<std::vector<cv::Rect>> layer_hits_;    // each scale's hits, joined in scale order
+  std::vector<cv::Rect> hits_;
+  cv::Rect previous_;        // the previous frame's detected face; empty when it had none
+  int since_whole_ = 0;      // frames since the last whole-frame search
+  int local_searches_ = 0, local_misses_ = 0, whole_searches_ = 0;
+};
+
+}  // namespace sasl::pipeline

@@ -1,0 +1,37 @@
+#!/bin/bash
+# The CUDA issue's benchmark run on the GPU machine (binaries built elsewhere; see docs/benchmarks.md
+# "Running it on the GPU machine"): CPU and CUDA in the same run, every preset, preload (throughput
+# batches), stream, and latency mode (--batch 1), on the real clips and a generated clip as .y4m.
+#   LD_LIBRARY_PATH=$PWD/.carry/lib tools/gpu_bench.sh [BUILD_DIR] [MODEL]
+# Writes the tables to stdout and JSON to $OUT (or /tmp/sasl_gpu_bench).
+set -uo pipefail
+cd "$(dirname "$0")/.."
+build=${1:-build}
+model=${2:-models/default.saslmodel}
+out=${OUT:-/tmp/sasl_gpu_bench}
+mkdir -p "$out"
+data=tests/data/generated
+C=(--set "cascade=$data/haarcascade_frontalface_alt2.xml")
+tmp=$(mktemp -d)
+trap 'rm -rf "$tmp"' EXIT
+nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader
+"$build/bin/sasl" info
+git log -1 --format='commit %h %s' 2>/dev/null || true
+for gz in "$data"/real_sgbfss_signer_640x480.y4m.gz "$data"/procedural_seed1_640x480.y4m.gz; do
+  clip=$(basename "$gz" .y4m.gz)
+  gunzip -c "$gz" > "$tmp/$clip.y4m"
+  for backend in cpu cuda; do
+    for mode in preload stream latency; do
+      case $mode in
+        preload) m=(--preload) ;;
+        stream) m=(--stream) ;;
+        latency) m=(--preload --batch 1) ;;
+      esac
+      echo "=== $clip $backend $mode"
+      "$build/bin/sasl" bench "$tmp/$clip.y4m" --model "$model" --preset default,mod,orig "${C[@]}" \
+          --backend $backend "${m[@]}" --repeat 3 --json "$out/bench_${clip}_${backend}_$mode.json" \
+          $( [ $mode = preload ] || echo --no-baselines )
+    done
+  done
+  rm -f "$tmp/$clip.y4m"
+done
