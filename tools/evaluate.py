@@ -448,23 +448,12 @@ def face_iou(a, b):
 
 
 def faces_used(result):
-    """Per-frame face box each frame was processed with: the module's 'faces_used' where it has it,
-    else rebuilt as the pipeline does (native/src/pipeline.cpp record_face: the detected face, or
-    the last one found when face_reuse_last is on)."""
-    if "faces_used" in result:
-        return np.asarray(result["faces_used"])
-    faces = np.asarray(result["faces"])
-    found = np.asarray(result["face_found"])
-    reuse = str(result.get("params", {}).get("face_reuse_last", "true")).lower() in ("true", "1")
-    out = np.tile(np.array([-1, -1, 0, 0], dtype=faces.dtype), (len(faces), 1))
-    last = None
-    for i in range(len(faces)):
-        if found[i]:
-            last = faces[i]
-            out[i] = last
-        elif reuse and last is not None:
-            out[i] = last
-    return out
+    """Per-frame face box each frame was processed with (the module's 'faces_used': what training
+    turns label pixels into cells with). It cannot be rebuilt from the detections alone since the
+    steadied face size (face_size_window), so a module without it is refused."""
+    if "faces_used" not in result:
+        raise EvalError("this sasl module does not report faces_used: rebuild it (cmake --build build)")
+    return np.asarray(result["faces_used"])
 
 
 def true_cells(sasl, grid, lab, face):

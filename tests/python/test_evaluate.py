@@ -146,9 +146,9 @@ def test_grid_and_face_helpers_match_the_module(core, analysed):
         assert grid.pixel_to_cell(x, y, face) == core.pixel_to_cell(x, y, face)
     assert list(grid.chebyshev([1, 1, 1, 16], [2, 15, 30, 1])) == [1, 1, 2, 1]
     r, used = analysed
-    if "faces_used" in r:  # the fallback rebuilds what the module reports
-        rebuilt = ev.faces_used({k: v for k, v in r.items() if k != "faces_used"})
-        assert np.array_equal(rebuilt, r["faces_used"])
+    assert np.array_equal(ev.faces_used(r), r["faces_used"])
+    with pytest.raises(ev.EvalError, match="faces_used"):
+        ev.faces_used({k: v for k, v in r.items() if k != "faces_used"})
     assert ev.face_iou((0, 0, 10, 10), (5, 0, 10, 10)) == pytest.approx(1 / 3)
 
 
