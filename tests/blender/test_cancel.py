@@ -41,7 +41,7 @@ check(common.all_curves_state(addon, right) in (None, []), "cancel created curve
 check(bpy.ops.sasl.animate() == {'FINISHED'}, "the full run failed")
 keys = common.all_curves_state(addon, right)
 check(keys and all(len(k[2]) == s.result.processed for k in keys), "the full run did not key the target")
-scene.frame_current = 20
+scene.frame_set(20)  # evaluated, so the targets' locations are frame 20's before the snapshot
 cancel_and_compare("after a full run")
 
 # 3. Hand-made keys on location and rotation, other timing.
