@@ -619,9 +619,9 @@ class CudaBackend final : public Backend {
   }
 
  private:
-  // The one place the detector is chosen (CudaOptions::gpu_faces).
+  // The one place the detector is chosen (CudaOptions::gpu_faces, or the gpu_faces parameter).
   std::unique_ptr<pipeline::FaceDetector> face_detector(const ExtractionParams& params) const {
-    if (!o_.gpu_faces) return pipeline::make_host_face_detector(params);
+    if (!o_.gpu_faces && !params.gpu_faces) return pipeline::make_host_face_detector(params);
 #ifdef SASL_CUDA_GPU_FACES
     return cuda::make_gpu_face_detector(params);
 #else

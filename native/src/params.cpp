@@ -108,6 +108,7 @@ const std::vector<Entry>& entries() {
       {{"feature_height", ParamKind::Int, "px", "features", "Feature image height (area resize)", 1, 480, ""}, &P::feature_height},
       {{"plain", ParamKind::Bool, "", "speed", "The plain per-frame OpenCV pipeline, the baseline sasl bench compares with: whole-frame face search every frame, one OpenCV call per stage, one frame at a time", 0, 1, ""}, &P::plain},
       {{"threads", ParamKind::Int, "threads", "speed", "CPU backend: threads working on frames in parallel (0: one per core; 1: one frame at a time)", 0, 256, ""}, &P::threads},
+      {{"gpu_faces", ParamKind::Bool, "", "speed", "CUDA backend: run the Viola-Jones cascade on the GPU (cuda/face_detect.cu; the same boxes as OpenCV's on every test frame) instead of on the host; ignored by the CPU backend", 0, 1, ""}, &P::gpu_faces},
   };
   return table;
 }

@@ -69,6 +69,7 @@ struct ExtractionParams {
   bool plain = false;                // the plain per-frame OpenCV pipeline (the benchmark's baseline): whole-frame
                                      // face search every frame, one OpenCV call per stage, one frame at a time
   int threads = 0;                   // CPU backend: threads working on frames in parallel; 0 = one per core
+  bool gpu_faces = false;            // CUDA backend: the face cascade on the GPU (same boxes as the host's)
 
   static ExtractionParams for_preset(Preset p);
   Preset preset = Preset::Default;   // what for_preset() started from (informational)
