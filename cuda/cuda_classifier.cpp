@@ -42,39 +42,18 @@ class GpuClassifier final : public Classifier {
   }
 
  private:
-  int checked(int label) const {
-    if (label < 1 || label > cell_count_)
-      throw Error("the model predicts cell " + std::to_string(label) + ", outside its grid's 1.." +
-                  std::to_string(cell_count_));
-    return label;
-  }
-
   void wrist(GpuSvm& svm, const float* features, int n, bool with_probabilities, std::vector<WristPrediction>& out,
              bool right) {
-    if (with_probabilities && svm.has_probability()) {
-      std::vector<double> p;
-      const std::vector<int> cells = svm.predict_probability(features, n, dim_, p);
-      const int k = svm.nr_class();
-      const std::vector<int>& labels = svm.labels();
-      for (int r = 0; r < n; ++r) {
-        WristPrediction& w = out[static_cast<size_t>(r)];
-        int& cell = right ? w.right_cell : w.left_cell;
-        float& conf = right ? w.right_conf : w.left_conf;
-        std::vector<double>& prob = right ? w.right_prob : w.left_prob;
-        cell = checked(cells[static_cast<size_t>(r)]);
-        prob.assign(static_cast<size_t>(cell_count_), 0.0);
-        for (int j = 0; j < k; ++j)
-          prob[static_cast<size_t>(checked(labels[static_cast<size_t>(j)]) - 1)] = p[static_cast<size_t>(r) * k + j];
-        conf = static_cast<float>(prob[static_cast<size_t>(cell - 1)]);
-      }
-    } else {
-      const std::vector<int> cells = svm.predict(features, n, dim_);
-      for (int r = 0; r < n; ++r) {
-        WristPrediction& w = out[static_cast<size_t>(r)];
-        (right ? w.right_cell : w.left_cell) = checked(cells[static_cast<size_t>(r)]);
-        (right ? w.right_conf : w.left_conf) = 0;
-        (right ? w.right_prob : w.left_prob).clear();
-      }
+    std::vector<double> p;
+    const bool probabilities = with_probabilities && svm.has_probability();
+    const std::vector<int> cells =
+        probabilities ? svm.predict_probability(features, n, dim_, p) : svm.predict(features, n, dim_);
+    const int k = svm.nr_class();
+    for (int r = 0; r < n; ++r) {
+      WristPrediction& w = out[static_cast<size_t>(r)];
+      set_wrist_result(cells[static_cast<size_t>(r)], probabilities ? &p[static_cast<size_t>(r) * k] : nullptr,
+                       svm.labels().data(), k, cell_count_, right ? w.right_cell : w.left_cell,
+                       right ? w.right_conf : w.left_conf, right ? w.right_prob : w.left_prob);
     }
   }
 

@@ -264,33 +264,16 @@ class BatchedClassifier final : public Classifier {
   }
 
  private:
-  int checked(int label) const {
-    if (label < 1 || label > cell_count_)
-      throw Error("the model predicts cell " + std::to_string(label) + ", outside its grid's 1.." +
-                  std::to_string(cell_count_));
-    return label;
-  }
-
   void wrist(const BatchedSvm& svm, const float* features, int n, bool with_probabilities,
              std::vector<WristPrediction>& out, bool right) const {
     const BatchedSvm::Result res = svm.predict(features, n, with_probabilities);
     const OneVsOne& o = svm.ovo();
     for (int r = 0; r < n; ++r) {
       WristPrediction& w = out[static_cast<size_t>(r)];
-      int& cell = right ? w.right_cell : w.left_cell;
-      float& conf = right ? w.right_conf : w.left_conf;
-      std::vector<double>& prob = right ? w.right_prob : w.left_prob;
-      cell = checked(o.labels[static_cast<size_t>(res.winner[r])]);
-      if (res.probabilities.empty()) {
-        conf = 0;
-        prob.clear();
-        continue;
-      }
-      prob.assign(static_cast<size_t>(cell_count_), 0.0);
-      for (int c = 0; c < o.nr_class; ++c)
-        prob[static_cast<size_t>(checked(o.labels[static_cast<size_t>(c)]) - 1)] =
-            res.probabilities[static_cast<size_t>(r) * o.nr_class + c];
-      conf = static_cast<float>(prob[static_cast<size_t>(cell - 1)]);
+      const double* p = res.probabilities.empty() ? nullptr : &res.probabilities[static_cast<size_t>(r) * o.nr_class];
+      set_wrist_result(o.labels[static_cast<size_t>(res.winner[r])], p, o.labels.data(), o.nr_class, cell_count_,
+                       right ? w.right_cell : w.left_cell, right ? w.right_conf : w.left_conf,
+                       right ? w.right_prob : w.left_prob);
     }
   }
 

@@ -481,33 +481,39 @@ ModelFileParts split_model_file(std::string_view data) {
   return parts;
 }
 
-// Predicts one wrist. Labels are checked against the grid here too: the model's grid is a public
-// field that a caller could have changed after loading.
 void predict_wrist(const svm_model* m, const svm_node* x, bool with_probabilities, int cell_count, int& cell,
                    float& conf, std::vector<double>& probabilities) {
-  auto checked = [cell_count](double label) {
-    const long c = std::lround(label);
-    if (c < 1 || c > cell_count)
-      throw Error("the model predicts cell " + std::to_string(c) + ", outside its grid's 1.." + std::to_string(cell_count));
-    return static_cast<int>(c);
-  };
   if (with_probabilities && svm_check_probability_model(m)) {
     const int k = svm_get_nr_class(m);
     std::vector<int> labels(static_cast<size_t>(k));
     std::vector<double> p(static_cast<size_t>(k));
     svm_get_labels(m, labels.data());
-    cell = checked(svm_predict_probability(m, x, p.data()));
-    probabilities.assign(static_cast<size_t>(cell_count), 0.0);
-    for (int j = 0; j < k; ++j) probabilities[static_cast<size_t>(checked(labels[j]) - 1)] = p[j];
-    conf = static_cast<float>(probabilities[static_cast<size_t>(cell - 1)]);
+    const long label = std::lround(svm_predict_probability(m, x, p.data()));
+    set_wrist_result(label, p.data(), labels.data(), k, cell_count, cell, conf, probabilities);
   } else {
-    cell = checked(svm_predict(m, x));
-    conf = 0;
-    probabilities.clear();
+    set_wrist_result(std::lround(svm_predict(m, x)), nullptr, nullptr, 0, cell_count, cell, conf, probabilities);
   }
 }
 
 }  // namespace
+
+void set_wrist_result(long label, const double* class_probabilities, const int* labels, int nr_class, int cell_count,
+                      int& cell, float& conf, std::vector<double>& prob) {
+  auto checked = [cell_count](long c) {
+    if (c < 1 || c > cell_count)
+      throw Error("the model predicts cell " + std::to_string(c) + ", outside its grid's 1.." + std::to_string(cell_count));
+    return static_cast<int>(c);
+  };
+  cell = checked(label);
+  if (!class_probabilities) {
+    conf = 0;
+    prob.clear();
+    return;
+  }
+  prob.assign(static_cast<size_t>(cell_count), 0.0);
+  for (int j = 0; j < nr_class; ++j) prob[static_cast<size_t>(checked(labels[j]) - 1)] = class_probabilities[j];
+  conf = static_cast<float>(prob[static_cast<size_t>(cell - 1)]);
+}
 
 // ---------------------------------------------------------------------------------------------
 

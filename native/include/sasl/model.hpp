@@ -45,6 +45,13 @@ struct WristPrediction {
   std::vector<double> right_prob, left_prob;  // per cell 1..cell_count (index cell-1); empty without
 };
 
+// One wrist's answer from an SVM, as every classifier reports it: cell = label (checked against
+// 1..cell_count: sasl::Error otherwise, since a model's grid is a public field a caller may have
+// changed); with class_probabilities (nr_class values in `labels` order) the per-cell
+// probabilities and the chosen cell's as conf, else conf 0 and prob empty.
+void set_wrist_result(long label, const double* class_probabilities, const int* labels, int nr_class, int cell_count,
+                      int& cell, float& conf, std::vector<double>& prob);
+
 class SvmHandle;  // owns one svm_model and the training data it points into
 
 class WristModel {
