@@ -1,5 +1,6 @@
 // sasl: the command-line front end. Every subcommand is a thin layer over sasl_core; errors are
 // one line on stderr and a non-zero exit (1 bad input, 2 bad usage).
+#include <malloc.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -524,6 +525,12 @@ int cmd_info(const Args& a) {
 
 int main(int argc, char** argv) {
   cv::utils::logging::setLogLevel(cv::utils::logging::LOG_LEVEL_SILENT);
+  // Every frame allocates and frees images of a few hundred kilobytes (decoded frames, masks) on
+  // several threads. glibc's defaults hand such blocks back to the kernel and fault them in again
+  // on the next frame, and page faults are dear on virtual machines (a third of the time streaming
+  // on the 2-core VM): keep freed memory for reuse instead (32 MiB: glibc's largest mmap threshold).
+  mallopt(M_MMAP_THRESHOLD, 32 << 20);
+  mallopt(M_TRIM_THRESHOLD, 256 << 20);
   try {
     if (argc >= 2 && (std::strcmp(argv[1], "--help") == 0 || std::strcmp(argv[1], "-h") == 0 ||
                       std::strcmp(argv[1], "help") == 0)) {

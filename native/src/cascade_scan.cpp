@@ -465,42 +465,63 @@ void window_range(int a, int b, int frame_len, float scale, int win, int limit, 
 
 }  // namespace
 
+void scan_layer_part(const Cascade& c, cv::Size frame, const cv::Mat& resized, const Layer& l, const cv::Rect& region,
+                     int part, int parts, ScanBuffers& buf, std::vector<cv::Rect>& hits) {
+  if (parts < 1 || part < 0 || part >= parts) throw Error("face detection: bad scan part");
+  if (resized.rows != l.h || resized.cols != l.w || resized.type() != CV_8U)
+    throw Error("face detection: the resized layer does not match its plan");
+  int x_lo, x_end, y_lo, y_end;
+  window_range(region.x, region.x + region.width, frame.width, l.scale, c.win_w, l.work_w, l.ystep, x_lo, x_end);
+  window_range(region.y, region.y + region.height, frame.height, l.scale, c.win_h, l.y_limit, l.ystep, y_lo, y_end);
+  if (x_lo >= x_end || y_lo >= y_end) return;
+  // This part's window rows: a contiguous run of the layer's rows (y_lo, y_lo + ystep, ...).
+  const long rows = (y_end - y_lo + l.ystep - 1) / l.ystep;
+  const int first = y_lo + static_cast<int>(rows * part / parts) * l.ystep;
+  const int last = std::min(y_end, y_lo + static_cast<int>(rows * (part + 1) / parts) * l.ystep);
+  if (first >= last) return;
+
+  // HaarEvaluator::computeChannels integrates the whole layer; the rows the windows cover are
+  // enough, since a window's sums are differences of its own corners (exact integers; the
+  // squared sums wrap modulo 2^32 as OpenCV's int32 ones do, so the differences agree too).
+  const int row0 = first, row_end = std::min(l.h, last - 1 + c.win_h);
+  cv::integral(resized.rowRange(row0, row_end), buf.sum, buf.sqsum, CV_32S, CV_32S);
+  const int step = static_cast<int>(buf.sum.step1());
+  if (static_cast<int>(buf.sqsum.step1()) != step) throw Error("face detection: integral images differ in layout");
+  if (step != buf.features_step) {
+    buf.features = c.offsets(step);
+    buf.features_step = step;
+  }
+  View view{c.stages.data(), static_cast<int>(c.stages.size()), c.trees.data(), c.nodes.data(), c.leaves.data(),
+            buf.features.data(), {0, 0, 0, 0}, c.normrect_area()};
+  c.normrect_offsets(step, view.nofs);
+
+  // CascadeClassifierInvoker::operator(), the rows in order.
+  for (int y = first; y < last; y += l.ystep) {
+    const int* srow = buf.sum.ptr<int>(y - row0);
+    const uint32_t* qrow = reinterpret_cast<const uint32_t*>(buf.sqsum.ptr<int>(y - row0));
+    const int start = replay_start(view, srow, qrow, x_lo, x_end, l.ystep, buf.results, buf.chunk);
+    for (int x = start; x < x_end; x += l.ystep) {
+      const int result = buf.results[static_cast<size_t>((x - start) / l.ystep)];
+      if (result > 0 && x >= x_lo) hits.push_back(hit_rect(l, x, y));
+      if (result == 0) x += l.ystep;
+    }
+  }
+}
+
+bool layer_touches(const Cascade& c, cv::Size frame, const Layer& l, const cv::Rect& region) {
+  int x_lo, x_end, y_lo, y_end;
+  window_range(region.x, region.x + region.width, frame.width, l.scale, c.win_w, l.work_w, l.ystep, x_lo, x_end);
+  window_range(region.y, region.y + region.height, frame.height, l.scale, c.win_h, l.y_limit, l.ystep, y_lo, y_end);
+  return x_lo < x_end && y_lo < y_end;
+}
+
 void scan_layers(const Cascade& c, const cv::Mat& grey, const std::vector<Layer>& layers, const cv::Rect& region,
                  ScanBuffers& buf, std::vector<cv::Rect>& hits) {
   for (const Layer& l : layers) {
-    int x_lo, x_end, y_lo, y_end;
-    window_range(region.x, region.x + region.width, grey.cols, l.scale, c.win_w, l.work_w, l.ystep, x_lo, x_end);
-    window_range(region.y, region.y + region.height, grey.rows, l.scale, c.win_h, l.y_limit, l.ystep, y_lo, y_end);
-    if (x_lo >= x_end || y_lo >= y_end) continue;
-
+    if (!layer_touches(c, grey.size(), l, region)) continue;
     buf.resized.create(l.h, l.w, CV_8U);
     resize_layer(grey, l, buf.resized);
-    // HaarEvaluator::computeChannels integrates the whole layer; the rows the windows cover are
-    // enough, since a window's sums are differences of its own corners (exact integers; the
-    // squared sums wrap modulo 2^32 as OpenCV's int32 ones do, so the differences agree too).
-    const int row0 = y_lo, row_end = std::min(l.h, y_end - 1 + c.win_h);
-    cv::integral(buf.resized.rowRange(row0, row_end), buf.sum, buf.sqsum, CV_32S, CV_32S);
-    const int step = static_cast<int>(buf.sum.step1());
-    if (static_cast<int>(buf.sqsum.step1()) != step) throw Error("face detection: integral images differ in layout");
-    if (step != buf.features_step) {
-      buf.features = c.offsets(step);
-      buf.features_step = step;
-    }
-    View view{c.stages.data(), static_cast<int>(c.stages.size()), c.trees.data(), c.nodes.data(), c.leaves.data(),
-              buf.features.data(), {0, 0, 0, 0}, c.normrect_area()};
-    c.normrect_offsets(step, view.nofs);
-
-    // CascadeClassifierInvoker::operator(), the rows in order.
-    for (int y = y_lo; y < y_end; y += l.ystep) {
-      const int* srow = buf.sum.ptr<int>(y - row0);
-      const uint32_t* qrow = reinterpret_cast<const uint32_t*>(buf.sqsum.ptr<int>(y - row0));
-      const int start = replay_start(view, srow, qrow, x_lo, x_end, l.ystep, buf.results, buf.chunk);
-      for (int x = start; x < x_end; x += l.ystep) {
-        const int result = buf.results[static_cast<size_t>((x - start) / l.ystep)];
-        if (result > 0 && x >= x_lo) hits.push_back(hit_rect(l, x, y));
-        if (result == 0) x += l.ystep;
-      }
-    }
+    scan_layer_part(c, grey.size(), buf.resized, l, region, 0, 1, buf, hits);
   }
 }
 

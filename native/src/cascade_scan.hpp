@@ -56,4 +56,14 @@ struct ScanBuffers {
 void scan_layers(const Cascade& c, const cv::Mat& grey, const std::vector<Layer>& layers, const cv::Rect& region,
                  ScanBuffers& buffers, std::vector<cv::Rect>& hits);
 
+// Whether any of layer l's windows lies inside region (frame pixels) of a frame of this size.
+bool layer_touches(const Cascade& c, cv::Size frame, const Layer& l, const cv::Rect& region);
+
+// scan_layers for one layer split into parts for threads: the layer already resized (resize_layer),
+// and only the part-th of `parts` contiguous runs of its window rows scanned. The parts' hits,
+// joined in part order, are scan_layers' hits for the layer; each part integrates only its own rows
+// (plus a window's height), so parts cost little more than the whole.
+void scan_layer_part(const Cascade& c, cv::Size frame, const cv::Mat& resized, const Layer& l, const cv::Rect& region,
+                     int part, int parts, ScanBuffers& buffers, std::vector<cv::Rect>& hits);
+
 }  // namespace sasl::cuda::cascade

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 
 #include "sasl/error.hpp"
 #include "task_pool.hpp"
@@ -10,14 +11,27 @@ namespace sasl::pipeline {
 
 using namespace cuda::cascade;
 
-FaceTracker::FaceTracker(const ExtractionParams& p, std::unique_ptr<FaceDetector> whole, Cascade cascade)
-    : p_(p), whole_(std::move(whole)), cascade_(std::move(cascade)) {}
+namespace {
+
+// A layer's window rows are dealt out in runs of at least this many rows, to at most two runs per
+// thread: enough to share one layer between the threads, few enough that integrating each run's
+// extra window height stays cheap.
+constexpr int kRowsPerPart = 8;
+
+}  // namespace
+
+FaceTracker::FaceTracker(const ExtractionParams& p, Cascade cascade) : p_(p), cascade_(std::move(cascade)) {}
 
 bool FaceTracker::detect(const GreyFrame& grey, cv::Rect& face) {
-  const bool near = previous_.area() > 0 && ++since_whole_ < p_.face_track_every && !grey.host.empty();
+  if (grey.host.empty()) throw Error("the host face detector needs the grey frame on the host");
+  const cv::Rect frame({0, 0}, grey.host.size());
+  const bool near = previous_.area() > 0 && ++since_whole_ < p_.face_track_every;
   if (near) {
     ++local_searches_;
-    if (search_near(grey.host, previous_, face)) {
+    const int grow = static_cast<int>(std::lround(p_.face_track_margin * previous_.width));
+    const cv::Rect region =
+        cv::Rect(previous_.x - grow, previous_.y - grow, previous_.width + 2 * grow, previous_.height + 2 * grow) & frame;
+    if (search(grey.host, region, previous_.width / p_.face_track_size, previous_.width * p_.face_track_size, face)) {
       previous_ = face;
       return true;
     }
@@ -25,24 +39,23 @@ bool FaceTracker::detect(const GreyFrame& grey, cv::Rect& face) {
   }
   ++whole_searches_;
   since_whole_ = 0;
-  const bool found = whole_->detect(grey, face);
+  const bool found = search(grey.host, frame, 0, std::numeric_limits<double>::infinity(), face);
   previous_ = found ? face : cv::Rect();
   return found;
 }
 
-bool FaceTracker::search_near(const cv::Mat& grey, const cv::Rect& previous, cv::Rect& face) {
-  const int grow = static_cast<int>(std::lround(p_.face_track_margin * previous.width));
-  const cv::Rect region =
-      cv::Rect(previous.x - grow, previous.y - grow, previous.width + 2 * grow, previous.height + 2 * grow) &
-      cv::Rect({0, 0}, grey.size());
-  const double smallest = previous.width / p_.face_track_size, largest = previous.width * p_.face_track_size;
+bool FaceTracker::search(const cv::Mat& grey, const cv::Rect& region, double smallest, double largest, cv::Rect& face) {
+  scanned_ = 0;  // a new region: no layer scanned yet
   return find_biggest_face(
       p_, grey.size(),
       [&](double scale, int neighbours, cv::Size min_size, cv::Size max_size) {
         // The scales the whole-frame call would search, less those far from the previous face's size.
         std::vector<Layer> layers = plan_layers(grey.size(), cascade_, scale, min_size, max_size);
         layers.erase(std::remove_if(layers.begin(), layers.end(),
-                                    [&](const Layer& l) { return l.win_w < smallest || l.win_w > largest; }),
+                                    [&](const Layer& l) {
+                                      return l.win_w < smallest || l.win_w > largest ||
+                                             !layer_touches(cascade_, grey.size(), l, region);
+                                    }),
                      layers.end());
         scan(grey, layers, region);
         return group_hits(hits_, neighbours, grey.size());
@@ -50,25 +63,61 @@ bool FaceTracker::search_near(const cv::Mat& grey, const cv::Rect& previous, cv:
       face);
 }
 
-// The raw hits of the layers in the region into hits_, in the whole-frame scan's order. With a pool,
-// each scale is a task of its own (scales are independent: each has its own resized image).
+// The raw hits of the layers in the region into hits_, in the whole-frame scan's order (layer, then
+// row, then column). A layer is scanned once per search: find_biggest_face's bands overlap by a
+// scale, and the second band takes the first one's hits. The layers not scanned yet are resized,
+// then their rows scanned in parts, each step as tasks that the pool's threads share.
 void FaceTracker::scan(const cv::Mat& grey, const std::vector<Layer>& layers, const cv::Rect& region) {
-  const size_t n = pool_ && pool_->threads() > 1 ? layers.size() : std::min<size_t>(layers.size(), 1);
-  if (buffers_.size() < std::max<size_t>(n, 1)) buffers_.resize(std::max<size_t>(n, 1));
-  hits_.clear();
-  if (n <= 1) {
-    scan_layers(cascade_, grey, layers, region, buffers_[0], hits_);
-    return;
+  auto cached = [&](const Layer& l) {
+    for (int i = 0; i < scanned_; ++i)
+      if (layer_scans_[i].layer.scale == l.scale) return i;
+    return -1;
+  };
+  const int threads = pool_ ? pool_->threads() : 1;
+  const int first_new = scanned_;
+  for (const Layer& l : layers) {
+    if (cached(l) >= 0) continue;
+    if (static_cast<int>(layer_scans_.size()) <= scanned_) layer_scans_.emplace_back();
+    LayerScan& s = layer_scans_[scanned_++];
+    s.layer = l;
+    // Window rows inside the region, about as scan_layer_part counts them (for sharing out only).
+    const int lo = std::max(0, static_cast<int>(region.y / l.scale));
+    const int end = std::min(l.y_limit, static_cast<int>((region.y + region.height) / l.scale));
+    const int rows = std::max(1, (end - lo) / std::max(1, l.ystep));
+    s.parts = threads > 1 ? std::clamp(rows / kRowsPerPart, 1, 2 * threads) : 1;
+    s.part_hits.resize(static_cast<size_t>(s.parts));
+    for (auto& h : s.part_hits) h.clear();
   }
-  layer_hits_.resize(n);
   std::vector<std::function<void()>> tasks;
-  for (size_t i = 0; i < n; ++i)
-    tasks.push_back([&, i] {
-      layer_hits_[i].clear();
-      scan_layers(cascade_, grey, {layers[i]}, region, buffers_[i], layer_hits_[i]);
+  auto run = [&] {
+    if (tasks.empty()) return;
+    if (pool_ && threads > 1 && tasks.size() > 1) pool_->run_urgent(tasks);
+    else
+      for (auto& t : tasks) t();
+    tasks.clear();
+  };
+  for (int i = first_new; i < scanned_; ++i)
+    tasks.push_back([this, &grey, i] {
+      LayerScan& s = layer_scans_[i];
+      s.resized.create(s.layer.h, s.layer.w, CV_8U);
+      resize_layer(grey, s.layer, s.resized);
     });
-  pool_->run_urgent(tasks);
-  for (const auto& h : layer_hits_) hits_.insert(hits_.end(), h.begin(), h.end());
+  run();
+  size_t task_count = 0;
+  for (int i = first_new; i < scanned_; ++i) task_count += static_cast<size_t>(layer_scans_[i].parts);
+  if (buffers_.size() < task_count) buffers_.resize(task_count);
+  size_t b = 0;
+  for (int i = first_new; i < scanned_; ++i)
+    for (int part = 0; part < layer_scans_[i].parts; ++part, ++b)
+      tasks.push_back([this, &grey, &region, i, part, b] {
+        LayerScan& s = layer_scans_[i];
+        scan_layer_part(cascade_, grey.size(), s.resized, s.layer, region, part, s.parts, buffers_[b],
+                        s.part_hits[static_cast<size_t>(part)]);
+      });
+  run();
+  hits_.clear();
+  for (const Layer& l : layers)
+    for (const auto& h : layer_scans_[cached(l)].part_hits) hits_.insert(hits_.end(), h.begin(), h.end());
 }
 
 }  // namespace sasl::pipeline

@@ -6,10 +6,15 @@
 // preset's search (pipeline::find_biggest_face: the same bands, the same stop rule) with the
 // host port of OpenCV's scan (cascade_scan.hpp), which finds exactly the raw hits the whole-frame
 // scan finds in that region; grouping them gives the whole-frame answer unless a bigger face (or
-// false detection) lies outside the region or the size range. A whole-frame search (OpenCV's own
-// detectMultiScale, the plain path's call) runs when there is no previous face, when the local
-// search finds none, and at least every face_track_every frames, so such a difference lasts a few
-// frames at most.
+// false detection) lies outside the region or the size range. A whole-frame search (the same port
+// over the whole frame: the plain path's detectMultiScale hits, tested equal) runs when there is no
+// previous face, when the local search finds none, and at least every face_track_every frames, so
+// such a difference lasts a few frames at most.
+//
+// Both searches share a frame's work out over the pool's threads (share_work) without changing
+// the hits: each scale is resized once, then its window rows are scanned in parts (rows are
+// independent in OpenCV's scan), and a scale that two of find_biggest_face's bands share is scanned
+// once.
 //
 // Internal to the native library and the CUDA backend; not installed.
 #pragma once
@@ -26,8 +31,8 @@ namespace sasl::pipeline {
 
 class FaceTracker final : public FaceDetector {
  public:
-  // whole: the whole-frame detector (OpenCV's cascade); cascade: the same cascade for the port.
-  FaceTracker(const ExtractionParams& p, std::unique_ptr<FaceDetector> whole, cuda::cascade::Cascade cascade);
+  // cascade: the preset's cascade, read for the port (read_cascade).
+  FaceTracker(const ExtractionParams& p, cuda::cascade::Cascade cascade);
   bool detect(const GreyFrame& grey, cv::Rect& face) override;
   // From now on, scan the local search's scales on this pool's threads too (the thread calling
   // detect() takes part; null: on that thread alone). The hits, and so the faces, are the same.
@@ -39,15 +44,23 @@ class FaceTracker final : public FaceDetector {
   int whole_searches() const { return whole_searches_; }  // whole-frame searches
 
  private:
-  bool search_near(const cv::Mat& grey, const cv::Rect& previous, cv::Rect& face);
+  // find_biggest_face over the windows inside region with sides in [smallest, largest].
+  bool search(const cv::Mat& grey, const cv::Rect& region, double smallest, double largest, cv::Rect& face);
   void scan(const cv::Mat& grey, const std::vector<cuda::cascade::Layer>& layers, const cv::Rect& region);
 
+  struct LayerScan {  // one scale of the current search
+    cuda::cascade::Layer layer;
+    cv::Mat resized;
+    int parts = 1;
+    std::vector<std::vector<cv::Rect>> part_hits;  // each part's hits, joined in part order
+  };
+
   ExtractionParams p_;
-  std::unique_ptr<FaceDetector> whole_;
   cuda::cascade::Cascade cascade_;
   TaskPool* pool_ = nullptr;
-  std::vector<cuda::cascade::ScanBuffers> buffers_;  // one per scale scanned at once
-  std::vector<std::vector<cv::Rect>> layer_hits_;    // each scale's hits, joined in scale order
+  std::vector<LayerScan> layer_scans_;  // [0, scanned_): the scales the current search has scanned
+  int scanned_ = 0;
+  std::vector<cuda::cascade::ScanBuffers> buffers_;  // one per part scanned at once
   std::vector<cv::Rect> hits_;
   cv::Rect previous_;        // the previous frame's detected face; empty when it had none
   int since_whole_ = 0;      // frames since the last whole-frame search

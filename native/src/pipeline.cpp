@@ -76,15 +76,16 @@ class HostCascadeDetector final : public FaceDetector {
 }  // namespace
 
 std::unique_ptr<FaceDetector> make_host_face_detector(const ExtractionParams& p) {
-  auto whole = std::make_unique<HostCascadeDetector>(p);
-  if (!p.face_track || p.plain || p.face_track_every <= 1) return whole;
+  if (!p.face_track || p.plain || p.face_track_every <= 1) return std::make_unique<HostCascadeDetector>(p);
   cuda::cascade::Cascade cascade;
   try {
     cascade = cuda::cascade::read_cascade(cascade_path(p));
   } catch (const Error&) {
-    return whole;  // a cascade the port cannot scan exactly (LBP, tilted features): whole-frame searches only
+    // A cascade the port cannot scan exactly (LBP, tilted features): OpenCV's whole-frame searches
+    // only (HostCascadeDetector says so when the file is missing or unreadable).
+    return std::make_unique<HostCascadeDetector>(p);
   }
-  return std::make_unique<FaceTracker>(p, std::move(whole), std::move(cascade));
+  return std::make_unique<FaceTracker>(p, std::move(cascade));
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -440,6 +440,39 @@ TEST(CascadeScan, RegionHitsAreTheWholeFramesHitsInTheRegion) {
   EXPECT_GT(checked, 0);
 }
 
+TEST(CascadeScan, LayerPartsJoinedAreTheLayersHits) {
+  const std::vector<cv::Mat> frames = grey_frames();
+  if (frames.empty()) GTEST_SKIP() << "no real clips and no astronaut.png";
+  const cc::Cascade cascade = cc::read_cascade(kCascade);
+  cc::ScanBuffers buffers, part_buffers;
+  long long hits = 0;
+  for (const cv::Mat& g : frames) {
+    const auto layers = cc::plan_layers(g.size(), cascade, 1.1, {g.rows / 8, g.rows / 8}, {g.rows, g.rows});
+    const cv::Rect regions[] = {cv::Rect({0, 0}, g.size()), cv::Rect(g.cols / 5, g.rows / 7, g.cols / 2, g.rows / 2)};
+    for (const cv::Rect& r : regions)
+      for (const cc::Layer& l : layers) {
+        std::vector<cv::Rect> whole;
+        cc::scan_layers(cascade, g, {l}, r, buffers, whole);
+        if (!whole.empty()) EXPECT_TRUE(cc::layer_touches(cascade, g.size(), l, r));
+        cv::Mat resized(l.h, l.w, CV_8U);
+        cc::resize_layer(g, l, resized);
+        for (int parts : {1, 2, 3, 7}) {
+          std::vector<cv::Rect> joined;
+          for (int part = 0; part < parts; ++part)
+            cc::scan_layer_part(cascade, g.size(), resized, l, r, part, parts, part_buffers, joined);
+          EXPECT_EQ(joined, whole) << "layer " << l.win_w << " region " << r << " in " << parts << " parts";
+        }
+        hits += static_cast<long long>(whole.size());
+      }
+  }
+  EXPECT_GT(hits, 0);
+  std::vector<cv::Rect> unused;
+  const cc::Layer first = cc::plan_layers(frames[0].size(), cascade, 1.1, {60, 60}, {}).front();
+  EXPECT_THROW(cc::scan_layer_part(cascade, frames[0].size(), cv::Mat(3, 3, CV_8U), first, cv::Rect({0, 0}, frames[0].size()),
+                                   0, 1, buffers, unused),
+               Error);  // a resized layer that is not the planned one
+}
+
 TEST(FaceTracker, SearchesNearTheFaceAndTheWholeFrameWhenItIsGone) {
   const cv::Mat photo = astronaut();
   if (photo.empty()) GTEST_SKIP() << "astronaut.png not found";
