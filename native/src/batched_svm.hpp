@@ -27,6 +27,9 @@ struct svm_model;  // libsvm
 
 namespace sasl {
 
+struct SupportVectorColumns;  // support vectors of one or more models, by feature
+struct RowBlock;              // a few rows' dot products with such a set
+
 class BatchedSvm {
  public:
   // Copies what prediction needs; keeps `model` for the rows it hands to libsvm, so the model must
@@ -34,6 +37,10 @@ class BatchedSvm {
   // proven one, 0 never asks libsvm (tests of the fast path alone), infinity always does. Throws
   // sasl::Error for a model OneVsOne refuses.
   BatchedSvm(const svm_model* model, int dim, double safety = 1);
+  // With support vectors stored once for several models that predict the same rows (the two
+  // wrists' SVMs share most of theirs): index[s] is this model's vector s in `columns`.
+  BatchedSvm(const svm_model* model, int dim, double safety, std::shared_ptr<const SupportVectorColumns> columns,
+             std::vector<int> index);
   ~BatchedSvm();
   BatchedSvm(BatchedSvm&&) noexcept;
   BatchedSvm& operator=(BatchedSvm&&) noexcept;
@@ -48,6 +55,9 @@ class BatchedSvm {
   // features: n rows of dim floats. Cells as svm_predict, or with `with_probabilities` (and a model
   // with probability information) as svm_predict_probability. Safe to call from several threads.
   Result predict(const float* features, int n, bool with_probabilities) const;
+  // The same with the rows' dot products already computed, one block per 8 rows (a null entry:
+  // computed here), for classifiers that share `columns` between models.
+  Result predict(const float* features, int n, bool with_probabilities, const std::vector<const RowBlock*>* blocks) const;
 
   // The fast path's decision values and their bounds (|ours - libsvm's| <= bound), n x npairs each.
   void decision_values(const float* features, int n, std::vector<double>& dec, std::vector<double>& bound) const;

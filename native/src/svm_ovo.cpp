@@ -10,6 +10,11 @@
 #include <cmath>
 #include <limits>
 
+#if defined(__x86_64__) && defined(__GNUC__)
+#include <immintrin.h>
+#define SASL_OVO_AVX 1
+#endif
+
 #include "sasl/error.hpp"
 
 namespace sasl {
@@ -21,6 +26,72 @@ double sigmoid_predict(double decision_value, double A, double B) {
   // 1-p used later; avoid catastrophic cancellation
   if (fApB >= 0) return std::exp(-fApB) / (1.0 + std::exp(-fApB));
   return 1.0 / (1 + std::exp(fApB));
+}
+
+// multiclass_probability's two k x k loops. With AVX, four elements an instruction but each one the
+// scalar loop's operations in its order (Q is exactly symmetric, so row t of Q read down column t
+// is the same numbers): bit for bit the same results.
+void q_times_p(int k, const double* Q, const double* p, double* Qp);
+void scale_update(int k, const double* q_row, double diff, double* Qp, double* p);
+
+void q_times_p_scalar(int k, const double* Q, const double* p, double* Qp) {
+  for (int t = 0; t < k; t++) {
+    Qp[t] = 0;
+    for (int j = 0; j < k; j++) Qp[t] += Q[static_cast<size_t>(t) * k + j] * p[j];
+  }
+}
+
+void scale_update_scalar(int k, const double* q_row, double diff, double* Qp, double* p, int from = 0) {
+  for (int j = from; j < k; j++) {
+    Qp[j] = (Qp[j] + diff * q_row[j]) / (1 + diff);
+    p[j] /= (1 + diff);
+  }
+}
+
+#ifdef SASL_OVO_AVX
+__attribute__((target("avx2"))) void q_times_p_avx2(int k, const double* Q, const double* p, double* Qp) {
+  int t = 0;
+  for (; t + 4 <= k; t += 4) {
+    __m256d sum = _mm256_setzero_pd();
+    for (int j = 0; j < k; j++)
+      sum = _mm256_add_pd(sum, _mm256_mul_pd(_mm256_loadu_pd(Q + static_cast<size_t>(j) * k + t), _mm256_set1_pd(p[j])));
+    _mm256_storeu_pd(Qp + t, sum);
+  }
+  for (; t < k; t++) {
+    Qp[t] = 0;
+    for (int j = 0; j < k; j++) Qp[t] += Q[static_cast<size_t>(t) * k + j] * p[j];
+  }
+}
+
+__attribute__((target("avx2"))) void scale_update_avx2(int k, const double* q_row, double diff, double* Qp, double* p) {
+  const __m256d d = _mm256_set1_pd(diff), one_plus = _mm256_set1_pd(1 + diff);
+  int j = 0;
+  for (; j + 4 <= k; j += 4) {
+    const __m256d qp = _mm256_add_pd(_mm256_loadu_pd(Qp + j), _mm256_mul_pd(d, _mm256_loadu_pd(q_row + j)));
+    _mm256_storeu_pd(Qp + j, _mm256_div_pd(qp, one_plus));
+    _mm256_storeu_pd(p + j, _mm256_div_pd(_mm256_loadu_pd(p + j), one_plus));
+  }
+  scale_update_scalar(k, q_row, diff, Qp, p, j);
+}
+
+bool have_avx2() {
+  static const bool yes = __builtin_cpu_supports("avx2");
+  return yes;
+}
+#endif
+
+void q_times_p(int k, const double* Q, const double* p, double* Qp) {
+#ifdef SASL_OVO_AVX
+  if (have_avx2()) return q_times_p_avx2(k, Q, p, Qp);
+#endif
+  q_times_p_scalar(k, Q, p, Qp);
+}
+
+void scale_update(int k, const double* q_row, double diff, double* Qp, double* p) {
+#ifdef SASL_OVO_AVX
+  if (have_avx2()) return scale_update_avx2(k, q_row, diff, Qp, p);
+#endif
+  scale_update_scalar(k, q_row, diff, Qp, p);
 }
 
 // Method 2 from the multiclass_prob paper by Wu, Lin, and Weng (libsvm's multiclass_probability).
@@ -49,11 +120,8 @@ void multiclass_probability(int k, const std::vector<double>& r, double* p, doub
   for (iter = 0; iter < max_iter; iter++) {
     // stopping condition, recalculate QP,pQP for numerical accuracy
     pQp = 0;
-    for (t = 0; t < k; t++) {
-      Qp[t] = 0;
-      for (j = 0; j < k; j++) Qp[t] += q(t, j) * p[j];
-      pQp += p[t] * Qp[t];
-    }
+    q_times_p(k, Q.data(), p, Qp.data());
+    for (t = 0; t < k; t++) pQp += p[t] * Qp[t];
     double max_error = 0;
     for (t = 0; t < k; t++) {
       const double error = std::fabs(Qp[t] - pQp);
@@ -66,10 +134,7 @@ void multiclass_probability(int k, const std::vector<double>& r, double* p, doub
       const double diff = (-Qp[t] + pQp) / q(t, t);
       p[t] += diff;
       pQp = (pQp + diff * (diff * q(t, t) + 2 * Qp[t])) / (1 + diff) / (1 + diff);
-      for (j = 0; j < k; j++) {
-        Qp[j] = (Qp[j] + diff * q(t, j)) / (1 + diff);
-        p[j] /= (1 + diff);
-      }
+      scale_update(k, Q.data() + static_cast<size_t>(t) * k, diff, Qp.data(), p);
     }
   }
   if (stop_margin) *stop_margin = margin;

@@ -200,6 +200,30 @@ TEST(BatchedSvm, BundledDefaultModelOnARealClipMatchesLibsvmAndIsFaster) {
   // frame as `sasl predict` runs: the batched classifier against libsvm, median of 5 runs each.
   const int n = real > 0 ? real : static_cast<int>(rows.size() / kDim);
   auto ours = sasl::make_cpu_classifier(model), theirs = sasl::make_libsvm_classifier(model);
+
+  // The classifier (both wrists' support vectors stored once, rows in blocks): rows one at a time,
+  // five at a time and all at once give the same cells and probabilities, bit for bit, and libsvm's cells.
+  const int total = static_cast<int>(rows.size() / kDim);
+  const std::vector<sasl::WristPrediction> all = ours->predict(rows.data(), total, true);
+  const std::vector<sasl::WristPrediction> exact = theirs->predict(rows.data(), total, true);
+  ASSERT_EQ(static_cast<int>(all.size()), total);
+  for (int r = 0; r < total; ++r) {
+    EXPECT_EQ(all[r].right_cell, exact[r].right_cell) << "row " << r;
+    EXPECT_EQ(all[r].left_cell, exact[r].left_cell) << "row " << r;
+  }
+  for (const int chunk : {1, 5}) {
+    for (int r = 0; r < total; r += chunk) {
+      const int m = std::min(chunk, total - r);
+      const std::vector<sasl::WristPrediction> got = ours->predict(rows.data() + static_cast<size_t>(r) * kDim, m, true);
+      for (int i = 0; i < m; ++i) {
+        const sasl::WristPrediction& a = got[i];
+        const sasl::WristPrediction& b = all[static_cast<size_t>(r + i)];
+        EXPECT_TRUE(a.right_cell == b.right_cell && a.left_cell == b.left_cell && a.right_conf == b.right_conf &&
+                    a.left_conf == b.left_conf && a.right_prob == b.right_prob && a.left_prob == b.left_prob)
+            << "row " << r + i << " predicted in blocks of " << chunk << " differs from all rows at once";
+      }
+    }
+  }
   auto time_per_frame = [&](sasl::Classifier& c) {
     std::vector<double> runs;
     for (int k = 0; k < 5; ++k) {
