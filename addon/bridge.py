@@ -85,6 +85,25 @@ def available_backends():
     return _backends
 
 
+def cuda_device_names():
+    """The CUDA devices the module found (none without a driver or a device, or in a CPU-only build)."""
+    try:
+        return [d["name"] for d in native().cuda_devices()]
+    except NativeError:
+        return []
+
+
+def cuda_missing_reason():
+    """Why CUDA cannot be used here, in words (the module reports it through its capabilities)."""
+    try:
+        m = native()
+    except NativeError as e:
+        return str(e)
+    if hasattr(m, "cuda_built") and not m.cuda_built():
+        return "this build of the native module has no CUDA support"
+    return "no CUDA device found" if not m.cuda_devices() else "CUDA device present"
+
+
 def param_table():
     return list(native().param_table())
 

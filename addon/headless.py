@@ -7,6 +7,9 @@
 Per video: DIR/<stem>.blend (our avatar, keyed), DIR/<stem>.csv (PRED.csv columns) and with
 --render DIR/<stem>.mp4 (input left, avatar right, the video's frame rate). One summary line per
 video; a failing video is reported and the batch goes on; the exit code is 1 if any failed.
+Outputs are written to hidden part files and renamed into place once all of a video's outputs are
+written, so a failed run leaves that video's earlier outputs intact. The .blend files need no
+Python to play back (no drivers, no text blocks): they open with auto-run disabled.
 """
 import argparse
 import importlib
@@ -53,10 +56,17 @@ def fresh_scene():
     return scene
 
 
+def part_path(path):
+    """Where an output is written before it is renamed into place: beside it (same file system),
+    hidden, this process's own, with the output's extension (Blender and ffmpeg go by it)."""
+    folder, name = os.path.split(path)
+    stem, ext = os.path.splitext(name)
+    return os.path.join(folder, f".{stem}.part-{os.getpid()}{ext}")
+
+
 def save_blend(path):
-    tmp = os.path.join(os.path.dirname(path), "." + os.path.basename(path) + ".tmp.blend")
-    bpy.ops.wm.save_as_mainfile(filepath=tmp, copy=True, check_existing=False)
-    os.replace(tmp, path)
+    """Saves a copy of the current file at path (no .blend1 backup: path is a fresh part file)."""
+    bpy.ops.wm.save_as_mainfile(filepath=path, copy=True, check_existing=False)
 
 
 def render_side_by_side(scene, video, out_mp4, fps):
@@ -71,22 +81,41 @@ def render_side_by_side(scene, video, out_mp4, fps):
         r.image_settings.file_format = 'PNG'
         r.filepath = os.path.join(tmp, "f_")
         bpy.ops.render.render(animation=True, scene=scene.name)
-        part = os.path.join(os.path.dirname(out_mp4), "." + os.path.basename(out_mp4) + ".tmp.mp4")
         cmd = [ffmpeg, "-v", "error", "-y", "-i", video, "-framerate", f"{fps:.6f}", "-start_number", str(scene.frame_start),
                "-i", os.path.join(tmp, "f_%04d.png"), "-filter_complex",
                "[0:v]scale=640:480:force_original_aspect_ratio=decrease,pad=640:480:(ow-iw)/2:(oh-ih)/2,setsar=1[a];"
                "[1:v]scale=640:480,setsar=1[b];[a][b]hstack=inputs=2[v]",
-               "-map", "[v]", "-r", f"{fps:.6f}", "-c:v", "libx264", "-pix_fmt", "yuv420p", "-shortest", part]
+               "-map", "[v]", "-r", f"{fps:.6f}", "-c:v", "libx264", "-pix_fmt", "yuv420p", "-shortest", out_mp4]
         done = subprocess.run(cmd, capture_output=True, text=True)
         if done.returncode != 0:
-            if os.path.exists(part):
-                os.remove(part)
-            raise RuntimeError("ffmpeg failed: " + done.stderr.strip().splitlines()[-1] if done.stderr.strip() else "ffmpeg failed")
-        os.replace(part, out_mp4)
+            err = done.stderr.strip().splitlines()
+            raise RuntimeError("ffmpeg failed" + (": " + err[-1] if err else f" (exit code {done.returncode})"))
 
 
 def animate_one(video, args, out_dir):
+    """Analyses one video and writes its outputs. Every output is first written to a part file and
+    all are renamed into place only once all were written: a run that fails anywhere (analysis,
+    keys, saving, rendering) leaves the earlier outputs of that video as they were."""
     stem = os.path.splitext(os.path.basename(video))[0]
+    outputs = {"csv": os.path.join(out_dir, stem + ".csv"), "blend": os.path.join(out_dir, stem + ".blend")}
+    if args.render:
+        outputs["mp4"] = os.path.join(out_dir, stem + ".mp4")
+    parts = {k: part_path(v) for k, v in outputs.items()}
+    try:
+        summary = write_outputs(video, stem, args, parts)
+        for k in ("csv", "mp4", "blend"):  # the .blend last: it is what a user opens
+            if k in parts:
+                os.replace(parts[k], outputs[k])
+    finally:
+        for part in parts.values():
+            if os.path.exists(part):
+                os.remove(part)
+    return (f"{stem}: {summary.frames} frames, {summary.processed} processed, {summary.faces} faces found, "
+            f"{summary.fps:.0f} frames/s analysis; wrote " + ", ".join(os.path.basename(outputs[k]) for k in
+                                                                          ("blend", "csv", "mp4") if k in outputs))
+
+
+def write_outputs(video, stem, args, parts):
     scene = fresh_scene()
     s = scene.sasl
     s.video = os.path.abspath(video)
@@ -105,9 +134,9 @@ def animate_one(video, args, out_dir):
         raise bridge.NativeError("unknown parameter " + ", ".join(sorted(unknown)))
     backend = args.backend if args.backend in bridge.available_backends() else None
     if backend is None:
-        print(f"{stem}: backend {args.backend} is not available here: using CPU", flush=True)
+        print(f"{stem}: backend {args.backend} is not available here ({bridge.cuda_missing_reason()}): using CPU",
+              flush=True)
         backend = "cpu"
-    csv_path = os.path.join(out_dir, stem + ".csv")
     last = [0.0]
 
     def progress(done, total):
@@ -118,17 +147,12 @@ def animate_one(video, args, out_dir):
         return True
 
     result = bridge.analyse(s.video, model, properties.param_values(s.params), args.preset or "", backend,
-                            progress=progress, csv_out=csv_path)
+                            progress=progress, csv_out=parts["csv"])
     summary = animate.apply_result(bpy.context, s, result, s.video)
-    blend = os.path.join(out_dir, stem + ".blend")
-    save_blend(blend)
-    written = [blend, csv_path]
-    if args.render:
-        mp4 = os.path.join(out_dir, stem + ".mp4")
-        render_side_by_side(scene, s.video, mp4, result["fps"])
-        written.append(mp4)
-    return (f"{stem}: {summary.frames} frames, {summary.processed} processed, {summary.faces} faces found, "
-            f"{summary.fps:.0f} frames/s analysis; wrote " + ", ".join(os.path.basename(w) for w in written))
+    save_blend(parts["blend"])
+    if "mp4" in parts:
+        render_side_by_side(scene, s.video, parts["mp4"], result["fps"])
+    return summary
 
 
 def main(argv):
@@ -138,8 +162,15 @@ def main(argv):
     except bridge.NativeError as e:
         print("headless: " + str(e), file=sys.stderr)
         return 1
+    if args.render and not shutil.which("ffmpeg"):
+        print("headless: --render needs ffmpeg (apt-get install ffmpeg)", file=sys.stderr)
+        return 1
     out_dir = os.path.abspath(args.out)  # Blender refuses relative paths when saving
-    os.makedirs(out_dir, exist_ok=True)
+    try:
+        os.makedirs(out_dir, exist_ok=True)
+    except OSError as e:
+        print(f"headless: cannot use --out {args.out}: {e.strerror or e}", file=sys.stderr)
+        return 1
     addon.register()
     failed = 0
     for video in args.videos:
@@ -148,6 +179,9 @@ def main(argv):
         except (bridge.NativeError, animate.AnimateError, RuntimeError, OSError, ValueError) as e:
             failed += 1
             print(f"{os.path.basename(video)}: FAILED: {e}", flush=True)
+        except Exception as e:  # a bug: still one line, and the batch goes on
+            failed += 1
+            print(f"{os.path.basename(video)}: FAILED: unexpected {type(e).__name__}: {e}", flush=True)
     print(f"headless: {len(args.videos) - failed} of {len(args.videos)} videos animated", flush=True)
     return 1 if failed else 0
 

@@ -1,13 +1,13 @@
 """Operators: UI glue only. The work is in core/ and bridge.py; user-facing problems are reported
 with self.report, never as a bare traceback."""
 import os
-import threading
 
 import bpy
 from bpy.props import IntProperty
 
 from . import bridge
 from .core import animate, preview
+from .core.job import AnalysisJob
 from .properties import param_values, set_param_values
 
 ADDON_ID = __package__
@@ -18,22 +18,38 @@ def prefs(context):
     return addon.preferences if addon else None
 
 
+def resolve_path(path, what):
+    """A panel path as an absolute path. '//' paths are relative to the .blend file: in a file that
+    was never saved they have no folder (bpy.path.abspath would quietly make them relative to
+    Blender's working folder), so they are refused with a message instead."""
+    if not path:
+        return ""
+    if path.startswith("//") and not bpy.data.filepath:
+        raise bridge.NativeError(f"the {what} '{path}' is relative to the .blend file, which has not been saved "
+                                 f"yet: save the file first or choose the {what} with an absolute path")
+    return os.path.normpath(bpy.path.abspath(path))
+
+
 def resolve_model(context, settings):
     if settings.model:
-        return bpy.path.abspath(settings.model)
+        return resolve_path(settings.model, "model")
     p = prefs(context)
     if p is not None and p.model_path:
-        return bpy.path.abspath(p.model_path)
+        return resolve_path(p.model_path, "model")
     return bridge.default_model_path()
 
 
 def resolve_backend(operator, settings):
-    backend = settings.backend or "cpu"
-    if backend not in bridge.available_backends():
-        if operator:
-            operator.report({'WARNING'}, f"backend {backend} is not available here: using CPU")
-        backend = "cpu"
-    return backend
+    """The chosen backend, or CPU with a warning where it cannot run here. The list offers only the
+    backends the module reports; a file saved where CUDA worked keeps CUDA's value, which reads as
+    '' on a machine without a CUDA device."""
+    backend = settings.backend
+    if backend in bridge.available_backends():
+        return backend
+    if operator:
+        what = f"backend {backend.upper()}" if backend else "the backend saved in this file (CUDA)"
+        operator.report({'WARNING'}, f"{what} is not available here ({bridge.cuda_missing_reason()}): using CPU")
+    return "cpu"
 
 
 class Inputs:
@@ -42,7 +58,7 @@ class Inputs:
     def __init__(self, operator, context):
         s = context.scene.sasl
         bridge.native()  # raises NativeError with install advice when missing
-        self.video = bpy.path.abspath(s.video) if s.video else ""
+        self.video = resolve_path(s.video, "video")
         if not self.video:
             raise bridge.NativeError("no video chosen")
         if not os.path.isfile(self.video):
@@ -50,9 +66,70 @@ class Inputs:
         self.model = resolve_model(context, s)
         bridge.load_model(self.model)
         animate.targets(s)
+        self.scene = context.scene.name
         self.params = param_values(s.params)
         self.preset = s.preset
         self.backend = resolve_backend(operator, s)
+
+
+def apply_analysis(context, inputs, result):
+    """Keys the targets from a finished analysis: (return set, report level, message). A problem
+    found now (a wrist target deleted while the analysis ran) changes nothing."""
+    s = context.scene.sasl
+    try:
+        summary = animate.apply_result(context, s, result, inputs.video)
+    except animate.AnimateError as e:
+        return {'CANCELLED'}, 'ERROR', f"the analysis finished but nothing was keyed: {e}"
+    return {'FINISHED'}, 'INFO', (f"{summary.video}: {summary.frames} frames, {summary.processed} processed, "
+                                  f"{summary.faces} faces, {summary.fps:.0f} frames/s")
+
+
+CANCELLED_MESSAGE = "cancelled: the scene is unchanged"
+
+
+def finish_job(context, job):
+    """What the modal operator does once its job's thread has ended: (return set, level, message)."""
+    if isinstance(job.error, bridge.Cancelled):
+        return {'CANCELLED'}, 'WARNING', CANCELLED_MESSAGE
+    if job.error is not None:
+        return {'CANCELLED'}, 'ERROR', str(job.error)
+    if context.scene.name != job.inputs.scene:
+        return {'CANCELLED'}, 'ERROR', (f"the analysis finished but nothing was keyed: it was started in scene "
+                                        f"'{job.inputs.scene}', the current scene is '{context.scene.name}'")
+    return apply_analysis(context, job.inputs, job.result)
+
+
+# Scenes whose analysis is running: the truth. Scene.sasl.running (which the panel reads) is saved
+# with the file and restored by undo, so it is set again from this after loading and undoing.
+_running = set()
+
+
+def _set_running(scene_name, running):
+    (_running.add if running else _running.discard)(scene_name)
+    sync_running()
+
+
+def sync_running(*_args):
+    for sc in bpy.data.scenes:
+        s = getattr(sc, "sasl", None)
+        if s is None:
+            continue
+        want = sc.name in _running
+        if s.running != want:
+            s.running = want
+        if not want and s.progress:
+            s.progress = 0
+
+
+@bpy.app.handlers.persistent
+def _on_load_post(*_args):
+    _running.clear()  # a file load ends modal operators (their cancel() runs)
+    sync_running()
+
+
+@bpy.app.handlers.persistent
+def _on_undo_redo(*_args):
+    sync_running()
 
 
 class SASL_OT_animate(bpy.types.Operator):
@@ -64,19 +141,13 @@ class SASL_OT_animate(bpy.types.Operator):
     # For tests in background mode, where there is no Esc key: cancel after this many frames.
     cancel_after: IntProperty(default=0, options={'HIDDEN', 'SKIP_SAVE'})
 
-    _thread = None
+    _job = None
     _timer = None
 
-    def _finish(self, context, result, inputs):
-        s = context.scene.sasl
-        try:
-            summary = animate.apply_result(context, s, result, inputs.video)
-        except animate.AnimateError as e:
-            self.report({'ERROR'}, str(e))
-            return {'CANCELLED'}
-        self.report({'INFO'}, f"{summary.video}: {summary.frames} frames, {summary.processed} processed, "
-                              f"{summary.faces} faces, {summary.fps:.0f} frames/s")
-        return {'FINISHED'}
+    def _report(self, outcome):
+        ret, level, message = outcome
+        self.report({level}, message)
+        return ret
 
     def execute(self, context):
         try:
@@ -88,71 +159,55 @@ class SASL_OT_animate(bpy.types.Operator):
             self.report({'ERROR'}, str(e))
             return {'CANCELLED'}
         except bridge.Cancelled:
-            self.report({'WARNING'}, "cancelled: the scene is unchanged")
+            self.report({'WARNING'}, CANCELLED_MESSAGE)
             return {'CANCELLED'}
-        return self._finish(context, result, inputs)
+        return self._report(apply_analysis(context, inputs, result))
 
     def invoke(self, context, event):
+        if context.window is None:  # no window to drive a modal operator
+            return self.execute(context)
         try:
-            self._inputs = Inputs(self, context)
+            inputs = Inputs(self, context)
         except (bridge.NativeError, animate.AnimateError) as e:
             self.report({'ERROR'}, str(e))
             return {'CANCELLED'}
-        self._cancel = False
-        self._done, self._total = 0, 0
-        self._result, self._error = None, None
-        inputs = self._inputs
-
-        def progress(done, total):
-            self._done, self._total = done, total
-            return not self._cancel
-
-        def work():
-            try:
-                self._result = bridge.analyse(inputs.video, inputs.model, inputs.params, inputs.preset,
-                                              inputs.backend, progress=progress)
-            except BaseException as e:  # handed to the main thread, reported there
-                self._error = e
-
-        self._thread = threading.Thread(target=work, daemon=True)
-        self._thread.start()
+        self._job = AnalysisJob(inputs).start()
         wm = context.window_manager
         self._timer = wm.event_timer_add(0.1, window=context.window)
         wm.progress_begin(0, 100)
-        context.scene.sasl.running = True
+        _set_running(inputs.scene, True)
         wm.modal_handler_add(self)
         return {'RUNNING_MODAL'}
 
     def modal(self, context, event):
         if event.type == 'ESC':
-            self._cancel = True
+            self._job.cancel()
         if event.type != 'TIMER':
-            return {'PASS_THROUGH'} if not self._cancel else {'RUNNING_MODAL'}
-        s = context.scene.sasl
-        if self._total > 0:
-            s.progress = 100.0 * self._done / self._total
-            context.window_manager.progress_update(s.progress)
+            return {'PASS_THROUGH'} if not self._job.cancelled else {'RUNNING_MODAL'}
+        scene = bpy.data.scenes.get(self._job.inputs.scene)
+        if scene is not None and self._job.total > 0:
+            scene.sasl.progress = 100.0 * self._job.fraction()
+            context.window_manager.progress_update(scene.sasl.progress)
         for area in context.screen.areas if context.screen else []:
             if area.type == 'VIEW_3D':
                 area.tag_redraw()
-        if self._thread.is_alive():
+        if self._job.running():
             return {'RUNNING_MODAL'}
         self._cleanup(context)
-        if isinstance(self._error, bridge.Cancelled):
-            self.report({'WARNING'}, "cancelled: the scene is unchanged")
-            return {'CANCELLED'}
-        if self._error is not None:
-            self.report({'ERROR'}, str(self._error))
-            return {'CANCELLED'}
-        return self._finish(context, self._result, self._inputs)
+        return self._report(finish_job(context, self._job))
+
+    def cancel(self, context):
+        """Blender ends the operator (a file is loaded, the window closes): stop the work, keep nothing."""
+        self._job.cancel()
+        self._cleanup(context)
 
     def _cleanup(self, context):
         wm = context.window_manager
-        wm.event_timer_remove(self._timer)
+        if self._timer is not None:
+            wm.event_timer_remove(self._timer)
+            self._timer = None
         wm.progress_end()
-        s = context.scene.sasl
-        s.running = False
-        s.progress = 0
+        _set_running(self._job.inputs.scene, False)
 
 
 class SASL_OT_clear_animation(bpy.types.Operator):
@@ -168,7 +223,7 @@ class SASL_OT_clear_animation(bpy.types.Operator):
 
 def run_preview(context, operator=None):
     s = context.scene.sasl
-    video = bpy.path.abspath(s.video) if s.video else ""
+    video = resolve_path(s.video, "video")
     model = resolve_model(context, s)
     frame = max(0, context.scene.frame_current - context.scene.frame_start)
     stages = bridge.stage_images(video, frame, param_values(s.params), s.preset, model if os.path.isfile(model) else "",
@@ -279,6 +334,9 @@ class SASL_OT_reset_params(bpy.types.Operator):
         return {'FINISHED'}
 
 
+_HANDLERS = (("frame_change_post", _on_frame_change), ("load_post", _on_load_post), ("undo_post", _on_undo_redo),
+             ("redo_post", _on_undo_redo))
+
 classes = (SASL_OT_animate, SASL_OT_clear_animation, SASL_OT_preview, SASL_OT_add_avatar,
            SASL_OT_load_model_params, SASL_OT_reset_params)
 
@@ -286,11 +344,14 @@ classes = (SASL_OT_animate, SASL_OT_clear_animation, SASL_OT_preview, SASL_OT_ad
 def register():
     for c in classes:
         bpy.utils.register_class(c)
-    bpy.app.handlers.frame_change_post.append(_on_frame_change)
+    for name, fn in _HANDLERS:
+        getattr(bpy.app.handlers, name).append(fn)
 
 
 def unregister():
-    if _on_frame_change in bpy.app.handlers.frame_change_post:
-        bpy.app.handlers.frame_change_post.remove(_on_frame_change)
+    for name, fn in _HANDLERS:
+        handlers = getattr(bpy.app.handlers, name)
+        while fn in handlers:
+            handlers.remove(fn)
     for c in reversed(classes):
         bpy.utils.unregister_class(c)

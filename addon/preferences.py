@@ -2,10 +2,11 @@ import bpy
 from bpy.props import EnumProperty, StringProperty
 
 from . import bridge
+from .properties import backend_items
 
 
 def _backend_items(self, context):
-    return [(b, b.upper(), "") for b in bridge.available_backends()]
+    return backend_items(bridge.available_backends())
 
 
 class SASL_AddonPreferences(bpy.types.AddonPreferences):

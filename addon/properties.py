@@ -12,8 +12,23 @@ PRESETS = [("default", "Default", "The thesis's `mod` plus the adjustments real 
            ("orig", "Orig (Achmed)", "The thesis's original method, literally")]
 
 
+# Fixed values, stored in the file: a file saved where CUDA works keeps CUDA (1), which reads as ''
+# where it does not (resolve_backend then warns and uses the CPU). Blender needs the items' strings
+# kept alive by Python, hence the cache.
+BACKEND_VALUES = {"cpu": 0, "cuda": 1}
+_backend_items_cache = {}
+
+
+def backend_items(backends):
+    key = tuple(backends)
+    if key not in _backend_items_cache:
+        _backend_items_cache[key] = [(b, b.upper(), f"Run the native work on the {b.upper()}",
+                                      BACKEND_VALUES.get(b, 2 + i)) for i, b in enumerate(key)]
+    return _backend_items_cache[key]
+
+
 def _backend_items(self, context):
-    return [(b, b.upper(), f"Run the native work on the {b.upper()}") for b in bridge.available_backends()]
+    return backend_items(bridge.available_backends())
 
 
 def _schedule_preview(self, context):

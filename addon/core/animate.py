@@ -32,6 +32,13 @@ def targets(settings):
         raise AnimateError("no target rig: choose the two wrist targets (or add the SASL avatar)")
     if r == l:
         raise AnimateError("the right and left wrist targets must be different objects")
+    scene = settings.id_data
+    for side, obj in (("right", r), ("left", l)):
+        # Deleting an object in the viewport unlinks it, but the target pointer keeps it alive
+        # outside every scene: keying it would animate nothing the user can see.
+        if scene not in obj.users_scene:
+            raise AnimateError(f"the {side} wrist target '{obj.name}' is not in the scene '{scene.name}' "
+                               f"(deleted?): choose the two wrist targets (or add the SASL avatar)")
     return r, l
 
 

@@ -47,6 +47,8 @@ check(hasattr(bpy.types.Scene, "sasl"), "Scene.sasl missing after register()")
 check(all(c.is_registered for c in classes), "not registered: " + ", ".join(c.__name__ for c in classes if not c.is_registered))
 check("SASL_OT_animate" in sasl_types() and "SASL_PT_main" in sasl_types(), f"types after register: {sasl_types()}")
 check(handler_names(), "no frame-change handler after register()")
+registered_handlers = handler_names()
+check(len(set(registered_handlers)) == len(registered_handlers), f"a handler registered twice: {registered_handlers}")
 check(bpy.context.scene.sasl.params.skin_threshold > 0, "parameters not built from the native table")
 print(f"registered: {len(classes)} classes, handlers {handler_names()}")
 
@@ -65,7 +67,7 @@ for round_ in (1, 2):
     addon.register()  # again: must work, and the parameters must come back
     s = bpy.context.scene.sasl
     check(hasattr(bpy.types.Scene, "sasl") and s.params.erode_size > 0, f"round {round_}: register() again failed")
-    check(len(handler_names()) == 1, f"round {round_}: handler registered twice: {handler_names()}")
+    check(handler_names() == registered_handlers, f"round {round_}: handlers {handler_names()}, first time {registered_handlers}")
     check(bpy.ops.sasl.reset_params() == {'FINISHED'}, f"round {round_}: operator after re-register failed")
     s.params.erode_size = 3
     check(s.params.erode_size == 3, "parameter not settable after re-register")

@@ -21,7 +21,14 @@ def blender_cmd(script, *args, blend=None):
             "-P", str(script), "--", *map(str, args)]
 
 
+def module_env(**extra):
+    """The environment for a Blender run: the add-on takes the module of the build under test
+    ($SASL_BUILD_DIR/python); without SASL_NATIVE_PATH it would fall back to the source tree's build/."""
+    return {**os.environ, "SASL_NATIVE_PATH": str(PYTHON_DIR), **extra}
+
+
 def run_blender(script, *args, blend=None, env=None):
+    env = module_env() if env is None else env
     r = subprocess.run(blender_cmd(script, *args, blend=blend), capture_output=True, text=True, timeout=600, env=env)
     print(r.stdout[-3000:])
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
@@ -72,7 +79,7 @@ def test_headless_batch_goes_on_past_a_broken_video(tmp_path):
     # --out relative to the working folder, as a user types it
     r = subprocess.run(["blender", "-b", "--factory-startup", "-P", str(ROOT / "addon" / "headless.py"), "--",
                         "animate", str(good), str(bad), "--out", "out"], capture_output=True, text=True, timeout=600,
-                       cwd=tmp_path)
+                       cwd=tmp_path, env=module_env())
     log = r.stdout + r.stderr
     print(log[-3000:])
     assert r.returncode != 0, "a failed video must fail the batch\n" + log[-3000:]
@@ -114,3 +121,88 @@ def test_zip_installs_into_a_clean_blender_and_animates(addon_zip, tmp_path):
 def test_avatar_rig_reaches_targets_naturally():
     out = run_blender(ROOT / "tests" / "blender" / "test_avatar.py", ROOT)
     assert "AVATAR OK" in out
+
+
+def test_reliability_cases_in_blender(tmp_path):
+    """Issue 7 in one Blender session: no target rig, targets deleted mid-run, cancelling half way,
+    '//' paths in an unsaved file, re-runs, undo, CUDA chosen without a CUDA device, the running flag."""
+    out = run_blender(SCRIPTS / "test_reliability.py", "scene", real_clip(SHORT_CLIP), tmp_path)
+    assert "RELIABILITY OK" in out
+    if "SASL-CUDA-FALLBACK-RUN-DONE" in out:  # the operator's own report, as Blender printed it
+        before = out[:out.index("SASL-CUDA-FALLBACK-RUN-DONE")].splitlines()
+        warnings = [ln for ln in before if ln.startswith("Warning: ") and "using CPU" in ln]
+        assert warnings and "not available here" in warnings[-1], before[-10:]
+
+
+def headless(*args, env=None, cwd=None):
+    blender = shutil.which("blender") or pytest.fail("blender not installed (the README's test command installs it)")
+    r = subprocess.run([blender, "-b", "--factory-startup", "-P", str(ROOT / "addon" / "headless.py"), "--", *map(str, args)],
+                       capture_output=True, text=True, timeout=600, env=env or module_env(), cwd=cwd)
+    log = r.stdout + r.stderr
+    print(log[-3000:])
+    assert "Traceback" not in log, log[-3000:]
+    return r, log
+
+
+def file_identity(path):
+    import hashlib
+    st = path.stat()
+    return st.st_ino, st.st_mtime_ns, hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def test_headless_outputs_survive_failed_runs_and_play_without_python(tmp_path, core):
+    """headless.py: --backend cuda without a device falls back to the CPU with a line; the .blend it
+    writes plays with auto-run off (no Python drivers or text blocks); a later run of the same video
+    that fails after the analysis (ffmpeg fails in --render) or in it (a broken file) leaves the earlier
+    .blend and .csv untouched, with no part files left; a bad --out or a missing ffmpeg is one line."""
+    if not (ROOT / "avatar" / "build_avatar.py").exists():
+        pytest.skip("avatar/build_avatar.py not written yet (headless.py builds our avatar)")
+    ffmpeg = shutil.which("ffmpeg")
+    if not ffmpeg:
+        pytest.fail("ffmpeg not installed (the README's test command installs it)")
+    good = real_clip(SHORT_CLIP)
+    out = tmp_path / "out"
+    r, log = headless("animate", good, "--out", out, "--backend", "cuda")
+    assert r.returncode == 0, log[-3000:]
+    if not core.has_cuda():
+        assert any(ln.startswith(f"{good.stem}: backend cuda is not available here (") and ln.endswith("): using CPU")
+                   for ln in r.stdout.splitlines()), log[-3000:]
+    blend, csv_path = out / (good.stem + ".blend"), out / (good.stem + ".csv")
+    assert sorted(p.name for p in out.iterdir()) == sorted([blend.name, csv_path.name])
+    assert "PLAYBACK OK" in run_blender(SCRIPTS / "test_reliability.py", "playback", csv_path, blend=blend)
+    earlier = {p.name: file_identity(p) for p in (blend, csv_path)}
+
+    def unchanged(label):
+        now = {p.name: file_identity(p) for p in out.iterdir()}
+        assert now == earlier, f"{label}: the earlier outputs changed or part files were left: {sorted(now)}"
+
+    # The same video's name, 6 frames, rendered: the analysis and the .blend succeed, ffmpeg fails.
+    same = tmp_path / "again" / good.name
+    same.parent.mkdir()
+    subprocess.run([ffmpeg, "-v", "error", "-i", str(good), "-frames:v", "6", "-pix_fmt", "yuv420p", str(same)],
+                   check=True, timeout=120)
+    fake = tmp_path / "fakebin"
+    fake.mkdir()
+    (fake / "ffmpeg").write_text("#!/bin/sh\necho 'fake ffmpeg: simulated failure' >&2\nexit 1\n")
+    (fake / "ffmpeg").chmod(0o755)
+    r, log = headless("animate", same, "--out", out, "--render",
+                      env=module_env(PATH=f"{fake}:{os.environ.get('PATH', '/usr/bin:/bin')}"))
+    assert r.returncode == 1, log[-3000:]
+    assert f"{good.name}: FAILED: ffmpeg failed: fake ffmpeg: simulated failure" in r.stdout.splitlines(), log[-3000:]
+    assert "part-" in log and "Saved" in log, "the run should have failed after writing its .blend part"
+    unchanged("ffmpeg failed after the .blend was written")
+
+    broken = tmp_path / "broken" / good.name
+    broken.parent.mkdir()
+    broken.write_bytes(good.read_bytes()[:2000])  # the start of the same video, cut off
+    r, log = headless("animate", broken, "--out", out)
+    assert r.returncode == 1 and any(ln.startswith(f"{good.name}: FAILED: ") for ln in r.stdout.splitlines()), log[-3000:]
+    unchanged("a broken video of the same name")
+
+    r, log = headless("animate", good, "--out", blend)  # --out names a file
+    assert r.returncode == 1 and r.stderr.strip().splitlines()[-1].startswith("headless: cannot use --out "), log[-3000:]
+    empty = tmp_path / "empty_path"
+    empty.mkdir()
+    r, log = headless("animate", good, "--out", out, "--render", env=module_env(PATH=str(empty)))
+    assert r.returncode == 1 and "headless: --render needs ffmpeg (apt-get install ffmpeg)" in r.stderr, log[-3000:]
+    unchanged("bad --out, no ffmpeg")

@@ -1,0 +1,57 @@
+"""The background analysis behind the modal *Analyse and animate*: the native pipeline runs on a
+worker thread (it releases the GIL), the main thread polls the job from the operator's timer and
+applies the result itself (bpy is only touched from the main thread). No UI here: the operator
+reports; tests drive a job directly, since background Blender runs no event loop for a modal
+operator."""
+import threading
+
+from .. import bridge
+
+
+class AnalysisJob:
+    """One analysis of inputs (video, model, params, preset, backend) on a worker thread.
+
+    on_progress(done, total), if given, is called from the worker thread after the job's own
+    bookkeeping; returning False cancels like cancel() does."""
+
+    def __init__(self, inputs, on_progress=None):
+        self.inputs = inputs
+        self.done, self.total = 0, 0
+        self.result, self.error = None, None
+        self._cancel = False
+        self._on_progress = on_progress
+        self._thread = threading.Thread(target=self._work, daemon=True, name="sasl-analysis")
+
+    def _progress(self, done, total):
+        self.done, self.total = done, total
+        if self._on_progress is not None and self._on_progress(done, total) is False:
+            self._cancel = True
+        return not self._cancel
+
+    def _work(self):
+        i = self.inputs
+        try:
+            self.result = bridge.analyse(i.video, i.model, i.params, i.preset, i.backend, progress=self._progress)
+        except BaseException as e:  # handed to the main thread, reported there
+            self.error = e
+
+    def start(self):
+        self._thread.start()
+        return self
+
+    def cancel(self):
+        self._cancel = True
+
+    @property
+    def cancelled(self):
+        return self._cancel
+
+    def running(self):
+        return self._thread.is_alive()
+
+    def wait(self, timeout=None):
+        self._thread.join(timeout)
+        return not self._thread.is_alive()
+
+    def fraction(self):
+        return self.done / self.total if self.total > 0 else 0.0
