@@ -1,4 +1,5 @@
 // Backend selection at run time. CUDA appears only when it was compiled in and a device answers.
+#include <algorithm>
 #include <opencv2/core.hpp>
 
 #include "cpu_backend.hpp"
@@ -38,11 +39,25 @@ std::vector<std::string> available_backends() {
 
 std::unique_ptr<Backend> make_backend(const std::string& name) {
   if (name == "cpu") return std::make_unique<CpuBackend>();
-  if (name == "cuda") {
+  // "cuda" is device 0; "cuda:N" device N (a batch worker's own device).
+  if (name == "cuda" || name.rfind("cuda:", 0) == 0) {
     if (!cuda_built()) throw Error("backend 'cuda' is not available: this build has no CUDA support (use --backend cpu)");
-    if (cuda_devices().empty()) throw Error("backend 'cuda' is not available: no CUDA device found (use --backend cpu)");
+    const std::vector<DeviceInfo> devices = cuda_devices();
+    if (devices.empty()) throw Error("backend 'cuda' is not available: no CUDA device found (use --backend cpu)");
+    int device = 0;
+    if (name != "cuda") {
+      const std::string index = name.substr(5);
+      if (index.empty() || index.find_first_not_of("0123456789") != std::string::npos || index.size() > 4)
+        throw Error("unknown backend '" + name + "' (cuda:N needs a device index)");
+      device = std::stoi(index);
+      if (std::none_of(devices.begin(), devices.end(), [&](const DeviceInfo& d) { return d.index == device; }))
+        throw Error("backend '" + name + "': there is no CUDA device " + index + " (" + std::to_string(devices.size()) +
+                    " found)");
+    }
 #ifdef SASL_HAVE_CUDA
-    return make_cuda_backend();
+    CudaOptions o;
+    o.device = device;
+    return make_cuda_backend(o);
 #endif
   }
   std::string available;
