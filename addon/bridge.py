@@ -174,6 +174,19 @@ def analyse(video, model_path, params, preset="", backend="cpu", progress=None, 
         raise NativeError(str(e)) from None
 
 
+def analyse_batch(videos, model_path, params, preset="", devices="cpu", jobs=1, csv_out=(), done=None):
+    """Analyses many videos on several workers (devices: "all", "0,1", ... or "cpu"; jobs workers per
+    device). done(index, result, error, worker) runs on this thread once per video, in input order
+    (result None and error a message for a video that failed); returning False stops the batch."""
+    m = native()
+    model = load_model(model_path)
+    try:
+        m.analyse_batch(list(videos), model, preset=preset, params=_with_cascade(params), devices=devices, jobs=jobs,
+                        csv_out=list(csv_out), done=done)
+    except m.Error as e:
+        raise NativeError(str(e)) from None
+
+
 def stage_images(video, frame, params, preset="", model_path="", backend="cpu"):
     m = native()
     if not video or not os.path.isfile(video):

@@ -2,7 +2,7 @@
 
     blender -b --factory-startup -P addon/headless.py -- animate VIDEO... --out DIR
             [--model M] [--render] [--backend cpu|cuda] [--preset default|mod|orig] [--set NAME=VALUE]...
-            [--interpolation BEZIER|LINEAR|CONSTANT]
+            [--interpolation BEZIER|LINEAR|CONSTANT] [--summary-dir DIR]
 
 Per video: DIR/<stem>.blend (our avatar, keyed), DIR/<stem>.csv (PRED.csv columns) and with
 --render DIR/<stem>.mp4 (input left, avatar right, the video's frame rate). One summary line per
@@ -10,10 +10,15 @@ video; a failing video is reported and the batch goes on; the exit code is 1 if 
 Outputs are written to hidden part files and renamed into place once all of a video's outputs are
 written, so a failed run leaves that video's earlier outputs intact. The .blend files need no
 Python to play back (no drivers, no text blocks): they open with auto-run disabled.
+With --summary-dir, each video's result is also written as DIR/<stem>.json (status ok or failed,
+frames, processed, faces, fps, error, outputs, settings), atomically and after its outputs are in
+place (tools/slurm_batch.py reads them to skip finished videos and to gather a report).
 """
 import argparse
 import importlib
+import json
 import os
+import socket
 import shutil
 import subprocess
 import sys
@@ -42,9 +47,15 @@ def parse(argv):
     a.add_argument("--model", default="", help="model (default: the bundled default model)")
     a.add_argument("--render", action="store_true", help="also write a side-by-side MP4")
     a.add_argument("--backend", default="cpu")
+    a.add_argument("--devices", default="",
+                   help="share the videos out over CUDA devices: all, or indices such as 0,1 (or cpu); "
+                        "the videos are analysed in parallel, the scenes written in input order")
+    a.add_argument("--jobs", type=int, default=1, help="with --devices: videos in flight per device (default 1)")
     a.add_argument("--preset", default="", help="default, mod or orig (default: the model's)")
     a.add_argument("--set", action="append", default=[], metavar="NAME=VALUE")
     a.add_argument("--interpolation", default="BEZIER", choices=["BEZIER", "LINEAR", "CONSTANT"])
+    a.add_argument("--summary-dir", default="",
+                   help="also write each video's result as DIR/<stem>.json, after its outputs are in place")
     return p.parse_args(argv)
 
 
@@ -92,17 +103,23 @@ def render_side_by_side(scene, video, out_mp4, fps):
             raise RuntimeError("ffmpeg failed" + (": " + err[-1] if err else f" (exit code {done.returncode})"))
 
 
-def animate_one(video, args, out_dir):
-    """Analyses one video and writes its outputs. Every output is first written to a part file and
-    all are renamed into place only once all were written: a run that fails anywhere (analysis,
-    keys, saving, rendering) leaves the earlier outputs of that video as they were."""
+def output_paths(video, args, out_dir):
     stem = os.path.splitext(os.path.basename(video))[0]
     outputs = {"csv": os.path.join(out_dir, stem + ".csv"), "blend": os.path.join(out_dir, stem + ".blend")}
     if args.render:
         outputs["mp4"] = os.path.join(out_dir, stem + ".mp4")
-    parts = {k: part_path(v) for k, v in outputs.items()}
+    return stem, outputs, {k: part_path(v) for k, v in outputs.items()}
+
+
+def animate_one(video, args, out_dir, result=None):
+    """Analyses one video (or takes its analysis, whose CSV is already in the part file) and writes
+    its outputs. Every output is first written to a part file and all are renamed into place only
+    once all were written: a run that fails anywhere (analysis, keys, saving, rendering) leaves the
+    earlier outputs of that video as they were."""
+    stem, outputs, parts = output_paths(video, args, out_dir)
+    started = time.monotonic()
     try:
-        summary = write_outputs(video, stem, args, parts)
+        summary = write_outputs(video, stem, args, parts, result)
         for k in ("csv", "mp4", "blend"):  # the .blend last: it is what a user opens
             if k in parts:
                 os.replace(parts[k], outputs[k])
@@ -110,49 +127,125 @@ def animate_one(video, args, out_dir):
         for part in parts.values():
             if os.path.exists(part):
                 os.remove(part)
+    write_summary(video, args, out_dir, summary=summary, seconds=time.monotonic() - started)
     return (f"{stem}: {summary.frames} frames, {summary.processed} processed, {summary.faces} faces found, "
             f"{summary.fps:.0f} frames/s analysis; wrote " + ", ".join(os.path.basename(outputs[k]) for k in
                                                                           ("blend", "csv", "mp4") if k in outputs))
 
 
-def write_outputs(video, stem, args, parts):
-    scene = fresh_scene()
-    s = scene.sasl
-    s.video = os.path.abspath(video)
+def write_summary(video, args, out_dir, summary=None, error=None, seconds=None):
+    """With --summary-dir: the video's result as <stem>.json, written to a part file and renamed,
+    so a summary that exists is whole; status "ok" is written only after the outputs are in place."""
+    if not args.summary_dir:
+        return
+    stem, outputs, _ = output_paths(video, args, out_dir)
+    ok = summary is not None
+    record = {"video": os.path.abspath(video), "stem": stem, "status": "ok" if ok and error is None else "failed",
+              "error": None if error is None else str(error),
+              "frames": summary.frames if ok else None, "processed": summary.processed if ok else None,
+              "faces": summary.faces if ok else None, "fps": round(summary.fps, 3) if ok else None,
+              "seconds": None if seconds is None else round(seconds, 3), "outputs": outputs if ok else {},
+              "model": os.path.abspath(args.model) if args.model else "", "preset": args.preset, "set": args.set,
+              "render": args.render, "interpolation": args.interpolation, "backend": args.backend,
+              "devices": args.devices, "host": socket.gethostname(), "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    path = os.path.join(args.summary_dir, stem + ".json")
+    part = part_path(path)
+    try:
+        with open(part, "w") as f:
+            json.dump(record, f, indent=1)
+        os.replace(part, path)
+    except OSError as e:
+        print(f"{stem}: could not write the summary {path}: {e.strerror or e}", flush=True)
+        if os.path.exists(part):
+            os.remove(part)
+
+
+def settings(args):
+    """The model and the parameter values every video of the run uses."""
     model = os.path.abspath(args.model) if args.model else bridge.default_model_path()
-    s.model = model
-    s.interpolation = args.interpolation
     values = bridge.preset_params(args.preset) if args.preset else bridge.model_params(model)
     for kv in args.set:
         name, sep, value = kv.partition("=")
         if not sep:
             raise bridge.NativeError(f"--set needs NAME=VALUE, got '{kv}'")
         values[name] = value
-    properties.set_param_values(s.params, values)
     unknown = set(values) - {p["name"] for p in properties.PARAM_TABLE} - {"preset"}
     if unknown:
         raise bridge.NativeError("unknown parameter " + ", ".join(sorted(unknown)))
-    backend = args.backend if args.backend in bridge.available_backends() else None
-    if backend is None:
-        print(f"{stem}: backend {args.backend} is not available here ({bridge.cuda_missing_reason()}): using CPU",
-              flush=True)
-        backend = "cpu"
-    last = [0.0]
+    return model, values
 
-    def progress(done, total):
-        now = time.monotonic()
-        if now - last[0] > 2 or done == total:
-            last[0] = now
-            print(f"  {stem}: frame {done}/{total}", flush=True)
-        return True
 
-    result = bridge.analyse(s.video, model, properties.param_values(s.params), args.preset or "", backend,
-                            progress=progress, csv_out=parts["csv"])
+def write_outputs(video, stem, args, parts, result=None):
+    scene = fresh_scene()
+    s = scene.sasl
+    s.video = os.path.abspath(video)
+    model, values = settings(args)
+    s.model = model
+    s.interpolation = args.interpolation
+    properties.set_param_values(s.params, values)
+    if result is None:
+        backend = args.backend if args.backend in bridge.available_backends() else None
+        if backend is None:
+            print(f"{stem}: backend {args.backend} is not available here ({bridge.cuda_missing_reason()}): using CPU",
+                  flush=True)
+            backend = "cpu"
+        last = [0.0]
+
+        def progress(done, total):
+            now = time.monotonic()
+            if now - last[0] > 2 or done == total:
+                last[0] = now
+                print(f"  {stem}: frame {done}/{total}", flush=True)
+            return True
+
+        result = bridge.analyse(s.video, model, properties.param_values(s.params), args.preset or "", backend,
+                                progress=progress, csv_out=parts["csv"])
     summary = animate.apply_result(bpy.context, s, result, s.video)
     save_blend(parts["blend"])
     if "mp4" in parts:
         render_side_by_side(scene, s.video, parts["mp4"], result["fps"])
     return summary
+
+
+def run_batch(args, out_dir):
+    """--devices: the native batch analyses the videos in parallel on the devices' workers; each
+    result comes back here in input order and gets its scene, keys and files on this thread, as
+    Blender needs. Returns the number of videos that failed."""
+    failed = [0]
+
+    def report_failure(video, e):
+        failed[0] += 1
+        print(f"{os.path.basename(video)}: FAILED: {e}", flush=True)
+        write_summary(video, args, out_dir, error=e)
+
+    model, values = settings(args)
+    # The parameters as the panel would hold them (the property group's values), for every video.
+    s = fresh_scene().sasl
+    properties.set_param_values(s.params, values)
+    params = properties.param_values(s.params)
+    csv_parts = [output_paths(v, args, out_dir)[2]["csv"] for v in args.videos]
+
+    def done(index, result, error, worker):
+        video = args.videos[index]
+        if error is not None:
+            report_failure(video, error)
+            return True
+        try:
+            print(animate_one(video, args, out_dir, result) + f" (on {worker})", flush=True)
+        except (bridge.NativeError, animate.AnimateError, RuntimeError, OSError, ValueError) as e:
+            report_failure(video, e)
+        except Exception as e:  # a bug: still one line, and the batch goes on
+            report_failure(video, f"unexpected {type(e).__name__}: {e}")
+        return True
+
+    try:
+        bridge.analyse_batch([os.path.abspath(v) for v in args.videos], model, params, args.preset or "",
+                             args.devices, args.jobs, csv_parts, done)
+    finally:
+        for part in csv_parts:  # videos not reached (the batch refused to start, or stopped)
+            if os.path.exists(part):
+                os.remove(part)
+    return failed[0]
 
 
 def main(argv):
@@ -171,17 +264,34 @@ def main(argv):
     except OSError as e:
         print(f"headless: cannot use --out {args.out}: {e.strerror or e}", file=sys.stderr)
         return 1
+    if args.summary_dir:
+        args.summary_dir = os.path.abspath(args.summary_dir)
+        try:
+            os.makedirs(args.summary_dir, exist_ok=True)
+        except OSError as e:
+            print(f"headless: cannot use --summary-dir {args.summary_dir}: {e.strerror or e}", file=sys.stderr)
+            return 1
     addon.register()
     failed = 0
+    if args.devices:
+        try:
+            failed = run_batch(args, out_dir)
+        except bridge.NativeError as e:
+            print(f"headless: {e}", file=sys.stderr)
+            return 1
+        print(f"headless: {len(args.videos) - failed} of {len(args.videos)} videos animated", flush=True)
+        return 1 if failed else 0
     for video in args.videos:
         try:
             print(animate_one(video, args, out_dir), flush=True)
         except (bridge.NativeError, animate.AnimateError, RuntimeError, OSError, ValueError) as e:
             failed += 1
             print(f"{os.path.basename(video)}: FAILED: {e}", flush=True)
+            write_summary(video, args, out_dir, error=e)
         except Exception as e:  # a bug: still one line, and the batch goes on
             failed += 1
             print(f"{os.path.basename(video)}: FAILED: unexpected {type(e).__name__}: {e}", flush=True)
+            write_summary(video, args, out_dir, error=f"unexpected {type(e).__name__}: {e}")
     print(f"headless: {len(args.videos) - failed} of {len(args.videos)} videos animated", flush=True)
     return 1 if failed else 0
 
