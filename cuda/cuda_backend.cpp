@@ -25,6 +25,7 @@
 #include "cuda_backend.hpp"
 
 #include <algorithm>
+#include <thread>
 #include <array>
 #include <cstring>
 #include <string>
@@ -621,7 +622,13 @@ class CudaBackend final : public Backend {
  private:
   // The one place the detector is chosen (CudaOptions::gpu_faces, or the gpu_faces parameter).
   std::unique_ptr<pipeline::FaceDetector> face_detector(const ExtractionParams& params) const {
-    if (!o_.gpu_faces && !params.gpu_faces) return pipeline::make_host_face_detector(params);
+    if (!o_.gpu_faces && !params.gpu_faces) {
+      // The host search is what every frame waits for: give it the host's cores (the threads
+      // parameter, or one per core up to 8; the faces are the same with any number).
+      const int cores = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+      const int threads = params.plain ? 1 : params.threads > 0 ? params.threads : std::min(cores, 8);
+      return pipeline::make_host_face_detector(params, threads);
+    }
 #ifdef SASL_CUDA_GPU_FACES
     return cuda::make_gpu_face_detector(params);
 #else

@@ -7,6 +7,7 @@
 #include <opencv2/objdetect.hpp>
 
 #include "face_tracker.hpp"
+#include "task_pool.hpp"
 #include "sasl/error.hpp"
 #include "sasl/stages.hpp"
 
@@ -86,6 +87,27 @@ std::unique_ptr<FaceDetector> make_host_face_detector(const ExtractionParams& p)
     return std::make_unique<HostCascadeDetector>(p);
   }
   return std::make_unique<FaceTracker>(p, std::move(cascade));
+}
+
+namespace {
+
+class PooledFaceDetector final : public FaceDetector {
+ public:
+  PooledFaceDetector(const ExtractionParams& p, int threads) : pool_(threads), inner_(make_host_face_detector(p)) {
+    if (auto* tracker = dynamic_cast<FaceTracker*>(inner_.get())) tracker->share_work(&pool_);
+  }
+  bool detect(const GreyFrame& grey, cv::Rect& face) override { return inner_->detect(grey, face); }
+
+ private:
+  TaskPool pool_;  // before inner_: built first, destroyed last
+  std::unique_ptr<FaceDetector> inner_;
+};
+
+}  // namespace
+
+std::unique_ptr<FaceDetector> make_host_face_detector(const ExtractionParams& p, int threads) {
+  if (threads <= 1) return make_host_face_detector(p);
+  return std::make_unique<PooledFaceDetector>(p, threads);
 }
 
 // ---------------------------------------------------------------------------------------------

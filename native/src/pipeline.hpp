@@ -50,6 +50,9 @@ bool find_biggest_face(const ExtractionParams& p, cv::Size frame, const MultiSca
 // p.face_track (and not p.plain) it searches near the previous face (FaceTracker, face_tracker.hpp)
 // and the whole frame only now and then: keep one detector per video, fed the frames in order.
 std::unique_ptr<FaceDetector> make_host_face_detector(const ExtractionParams& p);
+// The same, with the face tracker's searches shared out over a pool of `threads` host threads of
+// its own (the same faces; for backends whose frames wait on the host's face search, as CUDA's do).
+std::unique_ptr<FaceDetector> make_host_face_detector(const ExtractionParams& p, int threads);
 
 // What the mask stages of one frame need, decided by FrameLogic.
 struct MaskPlan {

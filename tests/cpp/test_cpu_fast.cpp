@@ -492,6 +492,7 @@ TEST(FaceTracker, SearchesNearTheFaceAndTheWholeFrameWhenItIsGone) {
   p.face_track_every = 12;
   auto tracked = pipeline::make_host_face_detector(p);
   auto whole = pipeline::make_host_face_detector(plain_of(p));
+  auto pooled = pipeline::make_host_face_detector(p, 3);  // the CUDA backend's: searches on a pool of its own
   auto* tracker = dynamic_cast<pipeline::FaceTracker*>(tracked.get());
   ASSERT_NE(tracker, nullptr);
   EXPECT_EQ(dynamic_cast<pipeline::FaceTracker*>(whole.get()), nullptr);  // plain: whole-frame searches only
@@ -500,9 +501,9 @@ TEST(FaceTracker, SearchesNearTheFaceAndTheWholeFrameWhenItIsGone) {
     pipeline::GreyFrame gf;
     gf.host = g;
     gf.size = g.size();
-    cv::Rect a, b;
-    const bool fa = whole->detect(gf, a), fb = tracked->detect(gf, b);
-    const bool same = fa == fb && (!fa || a == b);
+    cv::Rect a, b, c;
+    const bool fa = whole->detect(gf, a), fb = tracked->detect(gf, b), fc = pooled->detect(gf, c);
+    const bool same = fa == fb && (!fa || a == b) && fc == fb && c == b;
     equal += same;
     found += fa;
     if (!same) ADD_FAILURE() << "frame " << &g - &greys[0] << ": whole " << fa << " " << a << ", tracked " << fb << " " << b;
