@@ -10,6 +10,7 @@ packages=(
   libgtest-dev
   blender                              # Debian's Blender 3.4 (Python 3.11)
   ffmpeg                               # H.264 for generated clips and renders
+  slurm-wlm munge                      # tests/python/test_slurm.py's one-machine Slurm cluster (root)
 )
 missing=()
 for p in "${packages[@]}"; do
