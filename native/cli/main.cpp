@@ -19,6 +19,7 @@
 #include <opencv2/core/utils/logger.hpp>
 
 #include "sasl/analysis.hpp"
+#include "sasl/batch.hpp"
 #include "sasl/bench.hpp"
 #include "sasl/error.hpp"
 #include "sasl/extract.hpp"
@@ -47,6 +48,9 @@ commands:
                                  jobs, folds and choice (faster: the kernel shared per gamma)
   predict VIDEO --model MODEL --out PRED.csv
                                  predict the wrist cells of every frame
+  batch VIDEO... --model MODEL --out-dir DIR
+                                 predict many videos (DIR/<name>.csv each) on every GPU or core:
+                                 --devices all|0,1,...|cpu (default cpu), --jobs N workers per device
   bench VIDEO...                 per-stage frames per second (thesis Table 5.3), end-to-end mean and
                                  minimum instantaneous frames per second and latency per video
                                  (Table 6.6), SVM prediction against libsvm's own path; --json FILE
@@ -61,6 +65,12 @@ common options:
   --backend cpu|cuda             compute backend (default cpu)
   --preload                      read every frame into memory first (the thesis's timing mode)
   --quiet                        no summary or progress
+
+batch options:
+  --devices all|0,1,...|cpu      CUDA devices to share the videos out over (all: every one), or cpu
+  --jobs N                       workers (videos in flight) per device (default 1)
+  (results are the ones `sasl predict` gives each video; a video that fails is named and the others
+   go on; exit status 1 if any failed)
 
 bench options:
   --preset P[,P...]              presets to compare (orig,mod: the thesis's columns); default the
@@ -231,9 +241,10 @@ void print_summary(const std::string& video, const AnalysisResult& r, const char
   for (const auto& f : r.frames) nonempty += f.features.processed && f.features.cleaned_pixels > 0;
   std::printf("%s: %zu frames %dx%d @ %.2f fps, preset %s\n", video.c_str(), r.frames.size(), r.size.width,
               r.size.height, r.fps, preset);
-  std::printf("  faces found %d/%zu (%.1f%%), processed (motion gate) %d, non-empty cleaned image %d/%d (%.1f%%)\n",
-              r.faces_found(), r.frames.size(), 100.0 * r.faces_found() / r.frames.size(), processed, nonempty,
-              processed, processed ? 100.0 * nonempty / processed : 0.0);
+  std::printf("  faces found %d/%zu (%.1f%%), held face (face_reuse_last) %d, processed (motion gate) %d, "
+              "non-empty cleaned image %d/%d (%.1f%%)\n",
+              r.faces_found(), r.frames.size(), 100.0 * r.faces_found() / r.frames.size(), r.frames_with_held_face(),
+              processed, nonempty, processed, processed ? 100.0 * nonempty / processed : 0.0);
   std::printf("  %.2f s, %.1f frames/s end to end\n", r.seconds, r.frames.size() / std::max(r.seconds, 1e-9));
 }
 
@@ -271,7 +282,7 @@ std::vector<TrainingSample> load_samples(const Args& a, int every, const GridPar
   for (const auto& pair : data) {
     const auto nl = pair.find('\n');
     const std::string source = pair.substr(0, nl), labels_path = pair.substr(nl + 1);
-    const auto labels = read_labels_csv(labels_path);
+    const auto labels = read_labels_csv(labels_path, grid.cell_count());
     FeatureFile ff;
     if (source.size() > 9 && source.substr(source.size() - 9) == ".saslfeat") {
       ff = read_features_file(source);
@@ -288,6 +299,12 @@ std::vector<TrainingSample> load_samples(const Args& a, int every, const GridPar
     }
     params = ff.params;
     have_params = true;
+    const size_t beyond = std::count_if(labels.begin(), labels.end(), [&](const FrameLabel& l) {
+      return l.frame >= static_cast<int>(ff.frames.size());
+    });
+    if (beyond && !a.has("--quiet"))
+      std::fprintf(stderr, "note: labels '%s': %zu of %zu labelled frames lie beyond the %zu frames of '%s' (not used)\n",
+                   labels_path.c_str(), beyond, labels.size(), ff.frames.size(), source.c_str());
     auto s = make_samples(ff, labels, grid);
     const size_t labelled = s.size();
     if (every > 1) {
@@ -430,11 +447,91 @@ int cmd_predict(const Args& a) {
   const std::string diff = describe_differences(model.extraction, p);
   if (!diff.empty() && !a.has("--quiet"))
     std::fprintf(stderr, "note: predicting with settings other than the model was trained with: %s\n", diff.c_str());
-  const AnalysisResult r = analyse_video(a.positional[0], p, &model, analysis_options(a, "predict"));
+  AnalysisOptions o = analysis_options(a, "predict");
+  o.keep_probabilities = false;  // PRED.csv has the chosen cells' only: memory stays flat over long videos
+  const AnalysisResult r = analyse_video(a.positional[0], p, &model, o);
   write_predictions_csv(a.get("--out"), r);
   if (!a.has("--quiet")) {
+    if (r.faces_found() == 0)
+      std::fprintf(stderr, "note: no face found in any of the %zu frames of '%s': no frame could be processed\n",
+                   r.frames.size(), a.positional[0].c_str());
     print_summary(a.positional[0], r, preset_name(p.preset));
     std::printf("  wrote %s\n", a.get("--out").c_str());
+  }
+  return 0;
+}
+
+int cmd_batch(const Args& a) {
+  check_options(a, {"--model", "--out-dir", "--preset", "--set", "--devices", "--jobs", "--quiet"});
+  if (a.positional.empty()) throw UsageError("sasl batch needs at least one VIDEO");
+  if (!a.has("--model")) throw UsageError("sasl batch needs --model MODEL");
+  if (!a.has("--out-dir")) throw UsageError("sasl batch needs --out-dir DIR");
+  int jobs = 1;
+  if (a.has("--jobs")) {
+    const double n = parse_double("--jobs", a.get("--jobs"));
+    if (n < 1 || n > 64 || n != std::floor(n)) throw UsageError("--jobs needs a whole number from 1 to 64");
+    jobs = static_cast<int>(n);
+  }
+  const std::vector<std::string> workers = batch_workers(a.get("--devices", "cpu"), jobs);
+  // Two videos with the same name would write the same CSV: refuse before any work.
+  std::map<std::string, std::string> outputs;
+  const std::string dir = a.get("--out-dir");
+  for (const std::string& v : a.positional) {
+    std::string stem = v.substr(v.find_last_of('/') == std::string::npos ? 0 : v.find_last_of('/') + 1);
+    if (const size_t dot = stem.find_last_of('.'); dot != std::string::npos && dot > 0) stem = stem.substr(0, dot);
+    const std::string out = dir + "/" + stem + ".csv";
+    if (outputs.count(out)) throw UsageError("videos '" + outputs[out] + "' and '" + v + "' would both write " + out);
+    outputs[out] = v;
+  }
+  const WristModel model = WristModel::load(a.get("--model"));
+  const ExtractionParams p = extraction_params(a, model.extraction);
+  if (p.feature_width != model.extraction.feature_width || p.feature_height != model.extraction.feature_height)
+    throw Error("model '" + a.get("--model") + "' was trained on different feature sizes than these settings make");
+  ensure_dir(dir);
+  const bool quiet = a.has("--quiet");
+  if (!quiet)
+    std::printf("sasl batch: %zu videos, %zu workers (%s)\n", a.positional.size(), workers.size(),
+                a.get("--devices", "cpu").c_str());
+  AnalysisOptions o;
+  o.keep_probabilities = false;
+  std::vector<std::string> failed;
+  long long frames = 0;
+  const auto start = std::chrono::steady_clock::now();
+  analyse_batch(a.positional, p, &model, workers, o, [&](BatchVideoResult& r) {
+    std::string out;
+    for (const auto& kv : outputs)
+      if (kv.second == r.video) out = kv.first;
+    if (r.ok) {
+      try {
+        write_predictions_csv(out, r.result);
+      } catch (const std::exception& e) {
+        r.ok = false;
+        r.error = e.what();
+      }
+    }
+    if (!r.ok) {
+      failed.push_back(r.video);
+      std::printf("%s: FAILED: %s\n", r.video.c_str(), r.error.c_str());
+      std::fflush(stdout);
+      return true;
+    }
+    frames += static_cast<long long>(r.result.frames.size());
+    if (!quiet)
+      std::printf("%s: %zu frames, processed %d, faces %d, held face %d, %.1f frames/s on %s -> %s\n", r.video.c_str(),
+                  r.result.frames.size(), r.result.processed(), r.result.faces_found(), r.result.frames_with_held_face(),
+                  r.result.frames.size() / std::max(r.result.seconds, 1e-9), r.worker.c_str(), out.c_str());
+    std::fflush(stdout);
+    return true;
+  });
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  if (!quiet)
+    std::printf("batch: %zu videos, %zu failed, %lld frames in %.2f s, %.1f frames/s over %zu workers\n",
+                a.positional.size(), failed.size(), frames, seconds, frames / std::max(seconds, 1e-9), workers.size());
+  if (!failed.empty()) {
+    std::string names;
+    for (const auto& f : failed) names += (names.empty() ? "" : ", ") + f;
+    std::fprintf(stderr, "sasl: error: %zu of %zu videos failed: %s\n", failed.size(), a.positional.size(), names.c_str());
+    return 1;
   }
   return 0;
 }
@@ -521,6 +618,30 @@ int cmd_info(const Args& a) {
   return 0;
 }
 
+// An error message as one line of valid UTF-8: cv::Exception texts span lines, and messages may quote
+// bytes of a damaged file (control characters, bytes that are not UTF-8): those are written \xNN.
+std::string one_line(const std::string& text) {
+  std::string out;
+  for (size_t i = 0; i < text.size();) {
+    const auto c = static_cast<unsigned char>(text[i]);
+    size_t n = c < 0x80 ? 1 : (c >> 5) == 0x6 ? 2 : (c >> 4) == 0xE ? 3 : (c >> 3) == 0x1E ? 4 : 0;
+    for (size_t k = 1; k < n; ++k)
+      if (i + k >= text.size() || (static_cast<unsigned char>(text[i + k]) & 0xC0) != 0x80) n = 0;
+    if (c == '\n') {
+      out += ' ';
+    } else if (n == 0 || c < 0x20 || c == 0x7F) {
+      char hex[8];
+      std::snprintf(hex, sizeof hex, "\\x%02X", c);
+      out += hex;
+      n = 1;
+    } else {
+      out.append(text, i, n);
+    }
+    i += n;
+  }
+  return out;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -547,16 +668,15 @@ int main(int argc, char** argv) {
     if (a.command == "grid-search") return cmd_grid_search(a);
     if (a.command == "predict") return cmd_predict(a);
     if (a.command == "bench") return cmd_bench(a);
+    if (a.command == "batch") return cmd_batch(a);
     if (a.command == "params") return cmd_params(a);
     if (a.command == "info") return cmd_info(a);
     throw UsageError("unknown command '" + a.command + "' (try sasl --help)");
   } catch (const UsageError& e) {
-    std::fprintf(stderr, "sasl: %s\n", e.what());
+    std::fprintf(stderr, "sasl: %s\n", one_line(e.what()).c_str());
     return 2;
   } catch (const std::exception& e) {
-    std::string line = e.what();  // cv::Exception texts span lines: keep the promise of one line
-    std::replace(line.begin(), line.end(), '\n', ' ');
-    std::fprintf(stderr, "sasl: error: %s\n", line.c_str());
+    std::fprintf(stderr, "sasl: error: %s\n", one_line(e.what()).c_str());
     return 1;
   }
 }

@@ -8,6 +8,7 @@
 #include <opencv2/core/utils/logger.hpp>
 
 #include "sasl/analysis.hpp"
+#include "sasl/batch.hpp"
 #include "sasl/error.hpp"
 #include "sasl/extract.hpp"
 #include "sasl/model.hpp"
@@ -62,6 +63,11 @@ py::dict to_python(const AnalysisResult& r, const WristModel* model, bool with_f
   d["seconds"] = r.seconds;
   d["faces"] = faces;
   d["face_found"] = column<bool>(r, [](const FramePrediction& f) { return f.features.face_found; });
+  // Frames without a detected face processed with the last face found (face_reuse_last).
+  d["face_held"] = column<bool>(r, [](const FramePrediction& f) {
+    return !f.features.face_found && f.features.face_used.area() > 0;
+  });
+  d["frames_with_held_face"] = r.frames_with_held_face();
   d["processed"] = column<bool>(r, [](const FramePrediction& f) { return f.features.processed; });
   d["moving_pixels"] = column<int32_t>(r, [](const FramePrediction& f) { return int32_t(f.features.motion_pixels); });
   d["cleaned_pixels"] = column<int32_t>(r, [](const FramePrediction& f) { return int32_t(f.features.cleaned_pixels); });
@@ -120,6 +126,18 @@ ProgressFn progress_from(py::object callback) {
   };
 }
 
+// Messages may quote bytes of a damaged file that are not UTF-8: decode with replacement, so that
+// Python gets the message rather than an empty one.
+void set_error(PyObject* type, const std::string& what) {
+  PyObject* message = PyUnicode_DecodeUTF8(what.data(), static_cast<Py_ssize_t>(what.size()), "replace");
+  if (!message) {
+    PyErr_Clear();
+    message = PyUnicode_FromString("(unreadable error message)");
+  }
+  PyErr_SetObject(type, message);
+  Py_DECREF(message);
+}
+
 }  // namespace
 
 PYBIND11_MODULE(_core, m) {
@@ -133,9 +151,9 @@ PYBIND11_MODULE(_core, m) {
     } catch (const Cancelled& e) {
       throw;
     } catch (const Error& e) {
-      error(e.what());
+      set_error(error.ptr(), e.what());
     } catch (const cv::Exception& e) {
-      error((std::string("OpenCV: ") + e.what()).c_str());
+      set_error(error.ptr(), std::string("OpenCV: ") + e.what());
     }
   });
 
@@ -216,6 +234,45 @@ PYBIND11_MODULE(_core, m) {
       "Analyse a video. model may be None (extraction only). progress(done, total) -> False cancels "
       "(raises Cancelled). Returns a dict of NumPy arrays, one row per frame, and the parameters used. "
       "csv_out: also write PRED.csv (design section 5) there, atomically.");
+
+  m.def(
+      "analyse_batch",
+      [](const std::vector<std::string>& videos, const WristModel* model, const std::string& preset,
+         const std::map<std::string, std::string>& params, const std::string& devices, int jobs,
+         const std::vector<std::string>& csv_out, py::object done) {
+        if (done.is_none()) throw Error("analyse_batch needs done(index, result, error, worker)");
+        const ExtractionParams p = params_from(preset, params, model);
+        const std::vector<std::string> workers = batch_workers(devices, jobs);
+        if (!csv_out.empty() && csv_out.size() != videos.size()) throw Error("csv_out needs one path per video");
+        py::gil_scoped_release release;
+        analyse_batch(videos, p, model, workers, AnalysisOptions{}, [&](BatchVideoResult& r) {
+          if (r.ok && !csv_out.empty()) {
+            try {
+              write_predictions_csv(csv_out[static_cast<size_t>(r.index)], r.result);
+            } catch (const std::exception& e) {
+              r.ok = false;
+              r.error = e.what();
+            }
+          }
+          py::gil_scoped_acquire gil;
+          py::object result = py::none(), error = py::none();
+          if (r.ok) {
+            py::dict d = to_python(r.result, model, false);
+            d["params"] = to_map(p);
+            result = d;
+          } else {
+            error = py::str(r.error);
+          }
+          py::object go_on = done(r.index, result, error, r.worker);
+          return go_on.is_none() || go_on.cast<bool>();
+        });
+      },
+      py::arg("videos"), py::arg("model") = nullptr, py::arg("preset") = "",
+      py::arg("params") = std::map<std::string, std::string>{}, py::arg("devices") = "cpu", py::arg("jobs") = 1,
+      py::arg("csv_out") = std::vector<std::string>{}, py::arg("done") = py::none(),
+      "Analyse many videos on several workers (devices: 'all', '0,1', ... CUDA devices or 'cpu'; jobs workers "
+      "per device). done(index, result or None, error or None, worker) is called once per video in input "
+      "order on this thread; returning False stops the batch. csv_out: one PRED.csv path per video.");
 
   m.def(
       "stage_images",

@@ -22,6 +22,12 @@ int AnalysisResult::processed() const {
   return n;
 }
 
+int AnalysisResult::frames_with_held_face() const {
+  int n = 0;
+  for (const auto& f : frames) n += !f.features.face_found && f.features.face_used.area() > 0;
+  return n;
+}
+
 AnalysisResult analyse_video(const std::string& path, const ExtractionParams& params, const WristModel* model,
                              const AnalysisOptions& options) {
   const auto start = std::chrono::steady_clock::now();
@@ -122,6 +128,10 @@ AnalysisResult analyse_video(const std::string& path, const ExtractionParams& pa
       const int index = b.first + static_cast<int>(i);
       if (b.wanted[i]) write_stage_images(options.dump_dir, index, *b.wanted[i]);
       if (!options.keep_features) b.out[i].features.features.release();
+      if (!options.keep_probabilities) {
+        std::vector<double>().swap(b.out[i].cells.right_prob);
+        std::vector<double>().swap(b.out[i].cells.left_prob);
+      }
       result.frames.push_back(std::move(b.out[i]));
       if (options.progress && !options.progress(index + 1, expected)) throw Cancelled();
     }

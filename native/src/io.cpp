@@ -1,6 +1,8 @@
 // Files the pipeline reads and writes: stage PNGs, PRED.csv, feature files, libsvm text, labels.
 #include <unistd.h>
 
+#include <climits>
+#include <cmath>
 #include <cstdio>
 #include <cstring>
 #include <fstream>
@@ -64,7 +66,8 @@ void write_stage_images(const std::string& dir, int frame, const StageImages& st
 void write_predictions_csv(const std::string& path, const AnalysisResult& result) {
   write_atomically(path, [&](const std::string& tmp) {
     auto out = open_out(tmp, path);
-    out << "frame,face_x,face_y,face_w,face_h,moving_pixels,processed,right_cell,left_cell,right_conf,left_conf\n";
+    out << "frame,face_x,face_y,face_w,face_h,moving_pixels,processed,right_cell,left_cell,right_conf,left_conf,"
+           "face_held\n";
     for (const auto& fp : result.frames) {
       const FrameFeatures& f = fp.features;
       out << f.frame << ',';
@@ -78,7 +81,7 @@ void write_predictions_csv(const std::string& path, const AnalysisResult& result
       } else {
         out << ",,,";
       }
-      out << '\n';
+      out << ',' << (!f.face_found && f.face_used.area() > 0 ? 1 : 0) << '\n';
     }
     finish(out, path);
   });
@@ -112,9 +115,9 @@ void write_features_file(const std::string& path, const AnalysisResult& result, 
   });
 }
 
-FeatureFile read_features_file(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw Error("cannot read features '" + path + "': file not found or unreadable");
+namespace {
+
+FeatureFile parse_features(std::istream& in, const std::string& path) {
   auto bad = [&](const std::string& why) { return Error("features '" + path + "' is corrupt: " + why); };
   std::string magic;
   int version = 0;
@@ -163,6 +166,19 @@ FeatureFile read_features_file(const std::string& path) {
   return ff;
 }
 
+}  // namespace
+
+FeatureFile read_features_file(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw Error("cannot read features '" + path + "': file not found or unreadable");
+  return parse_features(in, path);
+}
+
+FeatureFile parse_features_file(std::string_view data, const std::string& name) {
+  std::istringstream in(std::string(data), std::ios::binary);
+  return parse_features(in, name);
+}
+
 void write_libsvm_file(const std::string& path, const std::vector<FrameFeatures>& frames, const std::vector<int>& labels) {
   write_atomically(path, [&](const std::string& tmp) {
     auto out = open_out(tmp, path);
@@ -198,13 +214,10 @@ std::vector<std::string> split_csv(const std::string& line) {
   return out;
 }
 
-}  // namespace
-
-std::vector<FrameLabel> read_labels_csv(const std::string& path) {
-  std::ifstream in(path);
-  if (!in) throw Error("cannot read labels '" + path + "': file not found or unreadable");
+std::vector<FrameLabel> parse_labels(std::istream& in, const std::string& path, int cell_count) {
   std::string line;
   if (!std::getline(in, line)) throw Error("labels '" + path + "' is empty");
+  if (line.rfind("\xEF\xBB\xBF", 0) == 0) line.erase(0, 3);  // the UTF-8 mark spreadsheets save CSV with
   const auto header = split_csv(line);
   std::map<std::string, size_t> col;
   for (size_t i = 0; i < header.size(); ++i) col[header[i]] = i;
@@ -228,12 +241,22 @@ std::vector<FrameLabel> read_labels_csv(const std::string& path) {
       const std::string& t = field(name);
       char* end = nullptr;
       const double v = std::strtod(t.c_str(), &end);
-      if (t.empty() || *end) throw where(std::string(name) + " '" + t + "' is not a number");
+      if (t.empty() || *end || !std::isfinite(v)) throw where(std::string(name) + " '" + t + "' is not a number");
       return v;
+    };
+    auto cell = [&](const char* name) {
+      const double v = number(name);
+      if (v != std::floor(v)) throw where(std::string(name) + " '" + field(name) + "' is not a whole number");
+      if (v < 1 || v > INT_MAX || (cell_count > 0 && v > cell_count))  // (a bigger one is no int)
+        throw where(std::string(name) + " " + field(name) + " is outside the grid's cells 1.." +
+                    (cell_count > 0 ? std::to_string(cell_count) : std::string("N")));
+      return static_cast<int>(v);
     };
     FrameLabel l;
     const double frame = number("frame");
-    if (frame < 0 || frame != static_cast<int>(frame)) throw where("frame must be a whole number >= 0");
+    // Range first: converting a double beyond INT_MAX to int is undefined.
+    if (frame < 0 || frame > INT_MAX || frame != std::floor(frame))
+      throw where("frame must be a whole number 0.." + std::to_string(INT_MAX));
     l.frame = static_cast<int>(frame);
     if (pixels && !field("right_x").empty()) {
       l.has_pixels = true;
@@ -242,9 +265,8 @@ std::vector<FrameLabel> read_labels_csv(const std::string& path) {
       l.left_x = number("left_x");
       l.left_y = number("left_y");
     } else if (cells && !field("right_cell").empty()) {
-      l.right_cell = static_cast<int>(number("right_cell"));
-      l.left_cell = static_cast<int>(number("left_cell"));
-      if (l.right_cell < 1 || l.left_cell < 1) throw where("cells must be 1 or more");
+      l.right_cell = cell("right_cell");
+      l.left_cell = cell("left_cell");
     } else {
       continue;  // frame without a label
     }
@@ -252,6 +274,19 @@ std::vector<FrameLabel> read_labels_csv(const std::string& path) {
   }
   if (labels.empty()) throw Error("labels '" + path + "' has no labelled frames");
   return labels;
+}
+
+}  // namespace
+
+std::vector<FrameLabel> read_labels_csv(const std::string& path, int cell_count) {
+  std::ifstream in(path);
+  if (!in) throw Error("cannot read labels '" + path + "': file not found or unreadable");
+  return parse_labels(in, path, cell_count);
+}
+
+std::vector<FrameLabel> parse_labels_csv(std::string_view text, const std::string& name, int cell_count) {
+  std::istringstream in{std::string(text)};
+  return parse_labels(in, name, cell_count);
 }
 
 std::vector<TrainingSample> make_samples(const FeatureFile& features, const std::vector<FrameLabel>& labels,

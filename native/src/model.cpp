@@ -189,7 +189,8 @@ void check_libsvm_text(std::string_view text, int feature_size, int cell_count) 
     if (key != "SV" && key != "svm_type" && key != "kernel_type" && key != "gamma" && key != "nr_class" &&
         key != "total_sv" && nr_class < 0)
       throw Error(at(i) + key + " comes before nr_class");
-    const int pairs = nr_class * (nr_class - 1) / 2;
+    // 64-bit: nr_class may be up to the grid's cell count (a million), whose square overflows an int.
+    const long long pairs = static_cast<long long>(nr_class) * (nr_class - 1) / 2;
 
     if (key == "SV") {
       if (n_values != 0) throw Error(at(i) + "text after SV");
@@ -466,6 +467,8 @@ ModelFileParts split_model_file(std::string_view data) {
   bool more = next_line(line);
   for (; more && line.substr(0, 10) != "right_svm "; more = next_line(line)) {
     ++line_number;
+    if (pos > data.size())  // the last line, without its newline: cut off there
+      throw Error("the file ends in header line " + std::to_string(line_number) + " (truncated)");
     const size_t eq = line.find('=');
     if (eq == std::string_view::npos || eq == 0)
       throw Error("line " + std::to_string(line_number) + ": expected key=value, found " + snippet(line));
@@ -552,8 +555,9 @@ void WristModel::save(const std::string& path) const {
   write_file_atomically(path, out);
 }
 
-WristModel WristModel::load(const std::string& path) {
-  const std::string data = read_whole_file(path);
+WristModel WristModel::load(const std::string& path) { return load_from_memory(read_whole_file(path), path); }
+
+WristModel WristModel::load_from_memory(std::string_view data, const std::string& path) {
   try {
     const ModelFileParts parts = split_model_file(data);
     HeaderValues h(parts.header);

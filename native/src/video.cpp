@@ -3,10 +3,12 @@
 #include <sys/stat.h>
 
 #include <algorithm>
+#include <cerrno>
 #include <cmath>
 #include <condition_variable>
 #include <cstdlib>
 #include <cstdio>
+#include <cstring>
 #include <deque>
 #include <exception>
 #include <fstream>
@@ -29,14 +31,26 @@ bool ends_with(const std::string& s, const std::string& suffix) {
   return s.size() >= suffix.size() && s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
 }
 
+// MP4 / MOV (ISO base media): "ftyp" at byte 4. Their headers count the frames exactly.
+bool is_iso_media(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  char head[8] = {};
+  in.read(head, 8);
+  return in.gcount() == 8 && std::string(head + 4, 4) == "ftyp";
+}
+
 class CaptureSource final : public FrameSource {
  public:
-  explicit CaptureSource(const std::string& path) : path_(path) {
+  explicit CaptureSource(const std::string& path) : path_(path), exact_count_(is_iso_media(path)) {
     cap_.open(path, cv::CAP_FFMPEG);
     if (!cap_.isOpened()) cap_.open(path, cv::CAP_ANY);
-    if (!cap_.isOpened()) throw Error("cannot read video '" + path + "': not a video file OpenCV can open");
+    if (!cap_.isOpened())
+      throw Error("cannot read video '" + path + "': " +
+                  (exact_count_ ? "an MP4/MOV file without a video stream OpenCV can read (no frames, truncated or damaged)"
+                                : "not a video file OpenCV can open"));
     if (!cap_.read(first_) || first_.empty())
       throw Error("cannot read video '" + path + "': no frames could be decoded");
+    size_ = first_.size();
     fps_ = cap_.get(cv::CAP_PROP_FPS);
     if (!(fps_ > 0 && fps_ < 1000)) fps_ = 25;
     count_ = static_cast<int>(cap_.get(cv::CAP_PROP_FRAME_COUNT));
@@ -46,22 +60,34 @@ class CaptureSource final : public FrameSource {
     if (!first_.empty()) {
       bgr = first_;
       first_ = cv::Mat();
+      ++delivered_;
       return true;
     }
-    return cap_.read(bgr) && !bgr.empty();
+    if (cap_.read(bgr) && !bgr.empty()) {
+      ++delivered_;
+      return true;
+    }
+    // FFmpeg ends a cut-off MP4 quietly, as if it were the end. The header's count is exact there,
+    // give or take the frames an edit list drops (2 of 64 in a real clip): a stream that stops well
+    // short of it is a truncated or damaged file, not a shorter video.
+    if (exact_count_ && count_ > 0 && delivered_ < count_ - std::max(3, count_ / 20))
+      throw Error("video '" + path_ + "' is truncated or damaged: only " + std::to_string(delivered_) + " of the " +
+                  std::to_string(count_) + " frames its header announces could be decoded");
+    return false;
   }
   double fps() const override { return fps_; }
   int frame_count() const override { return count_; }
-  cv::Size size() const override {
-    return {static_cast<int>(cap_.get(cv::CAP_PROP_FRAME_WIDTH)), static_cast<int>(cap_.get(cv::CAP_PROP_FRAME_HEIGHT))};
-  }
+  cv::Size size() const override { return size_; }  // of the decoded frames (after any rotation)
 
  private:
   std::string path_;
+  bool exact_count_;
   cv::VideoCapture cap_;
   cv::Mat first_;
+  cv::Size size_;
   double fps_ = 25;
   int count_ = -1;
+  int delivered_ = 0;
 };
 
 // YUV4MPEG2: a text header, then "FRAME" + planar 8-bit Y, U, V. Read without videoio so that
@@ -84,7 +110,9 @@ class Y4mSource final : public FrameSource {
         if (std::sscanf(tok.c_str() + 1, "%d:%d", &num, &den) == 2 && den > 0) fps_ = double(num) / den;
       } else if (tok[0] == 'C') chroma_ = tok.substr(1);
     }
-    if (size_.width <= 0 || size_.height <= 0) throw Error("cannot read video '" + path + "': bad YUV4MPEG2 size");
+    if (size_.width <= 0 || size_.height <= 0 || size_.width > 16384 || size_.height > 16384)
+      throw Error("cannot read video '" + path + "': bad YUV4MPEG2 size (1 to 16384 pixels a side)");
+    if (!(fps_ > 0 && fps_ < 1000)) fps_ = 25;
     if (chroma_.rfind("420", 0) == 0) chroma_ = "420";
     else if (chroma_.rfind("444", 0) == 0) chroma_ = "444";
     else if (chroma_.rfind("mono", 0) == 0) chroma_ = "mono";
@@ -98,18 +126,23 @@ class Y4mSource final : public FrameSource {
     const auto end = static_cast<long long>(in_.tellg());
     in_.seekg(data_start_);
     count_ = static_cast<int>((end - data_start_) / static_cast<long long>(frame_bytes_ + 6));
+    if (count_ == 0 && end > data_start_)  // before a frame's worth of memory is asked for
+      throw Error("cannot read video '" + path + "': the file is truncated: YUV4MPEG2 frame 0 is cut short");
     cv::Mat probe;
     if (!next(probe)) throw Error("cannot read video '" + path + "': no frames");
     in_.clear();
     in_.seekg(data_start_);
+    read_ = 0;
   }
   bool next(cv::Mat& bgr) override {
     std::string line;
     if (!std::getline(in_, line)) return false;
-    if (line.rfind("FRAME", 0) != 0) throw Error("video '" + path_ + "': corrupt YUV4MPEG2 frame header");
+    const std::string frame = "YUV4MPEG2 frame " + std::to_string(read_);
+    if (line.rfind("FRAME", 0) != 0) throw Error("video '" + path_ + "' is damaged: " + frame + " has no FRAME header");
     buffer_.resize(frame_bytes_);
     if (!in_.read(reinterpret_cast<char*>(buffer_.data()), static_cast<std::streamsize>(frame_bytes_)))
-      throw Error("video '" + path_ + "': truncated YUV4MPEG2 frame");
+      throw Error("video '" + path_ + "' is truncated: " + frame + " is cut short");
+    ++read_;
     const int w = size_.width, h = size_.height;
     if (chroma_ == "420") {
       cv::Mat i420(h + h / 2, w, CV_8U, buffer_.data());
@@ -140,6 +173,7 @@ class Y4mSource final : public FrameSource {
   size_t frame_bytes_ = 0;
   std::streampos data_start_;
   int count_ = -1;
+  int read_ = 0;  // frames read so far
   std::vector<unsigned char> buffer_;
 };
 
@@ -248,9 +282,11 @@ std::unique_ptr<FrameSource> open_video(const std::string& path, bool preload) {
   if (path.empty()) throw Error("no video given");
   if (stat(path.c_str(), &st) != 0) throw Error("cannot read video '" + path + "': file not found");
   if (S_ISDIR(st.st_mode)) throw Error("cannot read video '" + path + "': is a folder, not a video file");
+  // A pipe or a device would block or never end: only files (seeking is needed anyway).
+  if (!S_ISREG(st.st_mode)) throw Error("cannot read video '" + path + "': not a regular file (a pipe, socket or device)");
   if (st.st_size == 0) throw Error("cannot read video '" + path + "': the file is empty (0 bytes)");
   if (FILE* f = std::fopen(path.c_str(), "rb")) std::fclose(f);
-  else throw Error("cannot read video '" + path + "': permission denied");
+  else throw Error("cannot read video '" + path + "': " + (errno == EACCES ? "permission denied" : std::strerror(errno)));
 
   std::unique_ptr<FrameSource> src;
   if (ends_with(path, ".y4m") || looks_like_y4m(path)) src = std::make_unique<Y4mSource>(path);

@@ -5,6 +5,7 @@
 #include <functional>
 #include <optional>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "sasl/extract.hpp"
@@ -42,6 +43,8 @@ struct AnalysisOptions {
   AnalysisTiming* timing = nullptr;  // filled when given (no clock is read otherwise)
   bool keep_features = false;      // keep the 40x30 images in the result
   bool with_probabilities = true;
+  bool keep_probabilities = true;  // keep the per-cell probabilities (right_prob, left_prob) of every frame;
+                                   // false: only cells and confidences (memory flat over long videos)
   ProgressFn progress;
   // Stage dumps: frames to dump (empty = none; {-1} = all) into dump_dir.
   std::string dump_dir;
@@ -55,6 +58,8 @@ struct AnalysisResult {
   double seconds = 0;  // wall time of extraction + prediction
   int faces_found() const;
   int processed() const;
+  // Frames without a detected face that were given the last face found (face_reuse_last).
+  int frames_with_held_face() const;
 };
 
 // model may be null (extraction only). Prediction goes through the backend's classifier
@@ -76,6 +81,8 @@ struct FeatureFile {
   std::vector<FrameFeatures> frames;  // every frame; features only for processed ones
 };
 FeatureFile read_features_file(const std::string& path);
+// The same from a file's bytes in memory (the fuzz targets); `name` stands for the file in messages.
+FeatureFile parse_features_file(std::string_view data, const std::string& name);
 // libsvm text (design section 2): one line per processed frame, label then 1-based index:value.
 void write_libsvm_file(const std::string& path, const std::vector<FrameFeatures>& frames,
                        const std::vector<int>& labels /* per frame, or empty for 0 */);
@@ -87,7 +94,9 @@ struct FrameLabel {
   double right_x = 0, right_y = 0, left_x = 0, left_y = 0;
   int right_cell = 0, left_cell = 0;
 };
-std::vector<FrameLabel> read_labels_csv(const std::string& path);  // throws sasl::Error, naming line
+// Throws sasl::Error naming the file and line; cell_count > 0: cells above it are refused too.
+std::vector<FrameLabel> read_labels_csv(const std::string& path, int cell_count = 0);
+std::vector<FrameLabel> parse_labels_csv(std::string_view text, const std::string& name, int cell_count = 0);  // from memory
 
 // Pairs processed frames with labels into training samples (cells from the frame's face box).
 std::vector<TrainingSample> make_samples(const FeatureFile& features, const std::vector<FrameLabel>& labels,

@@ -4,6 +4,7 @@
 #include <functional>
 #include <memory>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "sasl/grid.hpp"
@@ -62,6 +63,8 @@ class WristModel {
   WristModel& operator=(WristModel&&) noexcept;
 
   static WristModel load(const std::string& path);  // throws sasl::Error (missing, corrupt, version)
+  // The same checks on a file's bytes already in memory; `name` stands for the file in messages.
+  static WristModel load_from_memory(std::string_view data, const std::string& name);
   void save(const std::string& path) const;          // temp file, then rename
 
   WristPrediction predict(const std::vector<float>& features, bool with_probabilities = true) const;
