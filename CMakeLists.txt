@@ -13,6 +13,40 @@ set(CMAKE_LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/lib)
 option(SASL_WITH_CUDA "Build the CUDA backend when nvcc is found" ON)
 option(SASL_WITH_PYTHON "Build the pybind11 module for Blender's Python" ON)
 option(SASL_WITH_TESTS "Build the GoogleTest tests" ON)
+# Sanitizer build (issue 7): sasl_core, the CLI and the C++ unit tests with AddressSanitizer and
+# UndefinedBehaviorSanitizer, -O1, no LTO, CPU only (CUDA and the Python module are switched off:
+# nvcc's host code and a module loaded into an uninstrumented Python do not mix with ASan).
+#   cmake -S . -B build-asan -DSASL_SANITIZE=ON && cmake --build build-asan -j2 && ctest --test-dir build-asan
+# SASL_FUZZ builds the libFuzzer targets of tests/fuzz on top of it (clang only; tools/run_fuzzers.sh).
+option(SASL_SANITIZE "Build with -fsanitize=address,undefined (-O1, CPU only, no Python module)" OFF)
+option(SASL_FUZZ "Build the libFuzzer targets in tests/fuzz (clang; implies SASL_SANITIZE)" OFF)
+if(SASL_FUZZ)
+  set(SASL_SANITIZE ON)
+endif()
+if(SASL_SANITIZE)
+  # Normal variables shadow the options' cache entries for the rest of the configure.
+  set(SASL_WITH_CUDA OFF)
+  set(SASL_WITH_PYTHON OFF)
+  set(CMAKE_INTERPROCEDURAL_OPTIMIZATION OFF)
+  set(SASL_SANITIZER_FLAGS -fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+  if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+    # Clang's "undefined" includes float-cast-overflow (a double too big for its int); GCC's does not.
+    list(APPEND SASL_SANITIZER_FLAGS -fsanitize=float-cast-overflow -fno-sanitize-recover=float-cast-overflow)
+  endif()
+  if(SASL_FUZZ)
+    if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+      message(FATAL_ERROR "SASL_FUZZ needs clang (libFuzzer): configure with -DCMAKE_CXX_COMPILER=clang++")
+    endif()
+    # Coverage for libFuzzer in every library; the fuzz targets add -fsanitize=fuzzer (the driver).
+    list(APPEND SASL_SANITIZER_FLAGS -fsanitize=fuzzer-no-link)
+  endif()
+  # After the build type's flags on the command line, so -O1 wins over Release's -O3.
+  add_compile_options(${SASL_SANITIZER_FLAGS} -O1 -g)
+  add_link_options(-fsanitize=address,undefined)
+  string(JOIN " " _sasl_flags ${SASL_SANITIZER_FLAGS})
+  message(STATUS "sasl: sanitizer build (${_sasl_flags} -O1): CUDA and the Python module off")
+endif()
+
 # Blender on Debian 12 runs the system Python 3.11: build the module against that interpreter,
 # not whatever python3 comes first on PATH.
 set(SASL_PYTHON "/usr/bin/python3" CACHE FILEPATH "Python interpreter the module is built for")
@@ -68,4 +102,7 @@ endif()
 if(SASL_WITH_TESTS)
   enable_testing()
   add_subdirectory(tests)
+endif()
+if(SASL_FUZZ)
+  add_subdirectory(tests/fuzz)
 endif()

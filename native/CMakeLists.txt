@@ -56,3 +56,8 @@ if(SASL_WITH_PYTHON)
     message(WARNING "pybind11 or Python ${SASL_PYTHON} headers not found: skipping the Python module")
   endif()
 endif()
+# Fuzz build (SASL_FUZZ, tests/fuzz): the cascade scan's inner loop is comparisons, which libFuzzer's
+# comparison tracing would slow down about twice for the frame fuzzer; its edges are still traced.
+if(SASL_FUZZ)
+  set_property(SOURCE src/cascade_scan.cpp APPEND PROPERTY COMPILE_OPTIONS -fno-sanitize-coverage=trace-cmp)
+endif()

@@ -49,4 +49,18 @@ if(ZLIB_FOUND)
   target_compile_definitions(sasl_unit_tests PRIVATE SASL_HAVE_ZLIB=1)
   target_link_libraries(sasl_unit_tests PRIVATE ZLIB::ZLIB)
 endif()
-gtest_discover_tests(sasl_unit_tests DISCOVERY_TIMEOUT 60)
+# Sanitizer build (SASL_SANITIZE): the sanitizers' default options and the committed LeakSanitizer
+# suppressions (third-party reports only) are compiled into the test binary.
+# SASL_SANITIZE_BUILD tells the few speed comparisons with (uninstrumented) libsvm to stand down.
+# OPENCV_VIDEOIO_PRIORITY_GPHOTO2=0: opening a file that is no video makes OpenCV's CAP_ANY probe
+# ask libgphoto2 for USB cameras, which leaks memory in libusb and in a libgphoto2 plugin that is
+# unloaded before LeakSanitizer looks (so no suppression can name it); see sanitizers/lsan.supp.
+if(SASL_SANITIZE)
+  target_sources(sasl_unit_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/sanitizers/sanitizer_options.cpp)
+  set_source_files_properties(${CMAKE_CURRENT_SOURCE_DIR}/sanitizers/sanitizer_options.cpp PROPERTIES
+    COMPILE_DEFINITIONS SASL_LSAN_SUPPRESSIONS="${CMAKE_CURRENT_SOURCE_DIR}/sanitizers/lsan.supp")
+  target_compile_definitions(sasl_unit_tests PRIVATE SASL_SANITIZE_BUILD=1)
+  gtest_discover_tests(sasl_unit_tests DISCOVERY_TIMEOUT 120 PROPERTIES ENVIRONMENT "OPENCV_VIDEOIO_PRIORITY_GPHOTO2=0")
+else()
+  gtest_discover_tests(sasl_unit_tests DISCOVERY_TIMEOUT 60)
+endif()

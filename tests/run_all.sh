@@ -1,6 +1,10 @@
 #!/usr/bin/env bash
 # The project's one test command (README, .ci/run): installs what is missing, builds, and runs
-# every tier: C++ unit tests (CTest), Python tests of the module and CLI, Blender tests.
+# every tier: C++ unit tests (CTest), Python tests of the module and CLI, Blender tests; then the
+# reliability tiers (issue 7): the C++ unit tests again under AddressSanitizer and
+# UndefinedBehaviorSanitizer (build-asan), and the libFuzzer targets for SASL_FUZZ_SECONDS
+# (default 60) each on their seed corpora (build-fuzz). Each says SKIPPED where its compiler
+# support is missing. SASL_RELIABILITY=0 leaves both out (a quick local run).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash tools/install_deps.sh
@@ -12,3 +16,9 @@ ctest --test-dir build --output-on-failure -j "$jobs"
 echo "== Python and Blender tests (pytest)"
 # Debian's interpreter: the one the module is built for and Blender runs.
 /usr/bin/python3 -m pytest -q tests/python -p no:cacheprovider
+if [ "${SASL_RELIABILITY:-1}" != 0 ]; then
+  echo "== C++ unit tests under AddressSanitizer and UndefinedBehaviorSanitizer (tools/run_sanitizers.sh)"
+  bash tools/run_sanitizers.sh
+  echo "== Fuzzers, ${SASL_FUZZ_SECONDS:-60} s each (tools/run_fuzzers.sh)"
+  bash tools/run_fuzzers.sh "${SASL_FUZZ_SECONDS:-60}"
+fi

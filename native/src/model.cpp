@@ -456,6 +456,8 @@ ModelFileParts split_model_file(std::string_view data) {
     if (line.substr(0, prefix.size()) != prefix) throw Error("no " + std::string(name) + " section (truncated)");
     unsigned long long size;
     if (!parse_integer(line.substr(prefix.size()), size)) throw Error("bad section line " + snippet(line));
+    // The size line is the file's last, without its newline: pos is past the end, where substr throws.
+    if (pos > data.size()) throw Error(std::string(name) + " section is truncated (the file ends in its size line)");
     if (size > data.size() - std::min(pos, data.size()))
       throw Error(std::string(name) + " section is truncated (" + std::to_string(size) + " bytes announced, " +
                   std::to_string(data.size() - std::min(pos, data.size())) + " left in the file)");

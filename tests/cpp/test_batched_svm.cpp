@@ -237,7 +237,9 @@ TEST(BatchedSvm, BundledDefaultModelOnARealClipMatchesLibsvmAndIsFaster) {
   std::printf("[batched svm] default model, %d %s rows, both wrists with probabilities, per frame: libsvm %.3f ms, "
               "batched %.3f ms, %.1fx\n",
               n, real > 0 ? "real-clip" : "synthetic", t_libsvm * 1e3, t_ours * 1e3, t_libsvm / t_ours);
+#ifndef SASL_SANITIZE_BUILD  // under ASan our code is instrumented and Debian's libsvm is not: no race to judge
   EXPECT_LT(t_ours, t_libsvm);
+#endif
 }
 
 TEST(BatchedSvm, SameAnswersFromSeveralThreads) {
