@@ -6,6 +6,8 @@
 #include <opencv2/imgproc.hpp>
 #include <opencv2/objdetect.hpp>
 
+#include <sys/stat.h>
+
 #include "face_tracker.hpp"
 #include "task_pool.hpp"
 #include "sasl/error.hpp"
@@ -48,8 +50,15 @@ bool find_biggest_face(const ExtractionParams& p, cv::Size frame, const MultiSca
 
 namespace {
 
+// The cascade path may come from a model file anyone wrote (extraction.cascade): only a regular
+// file of a sane size is opened, so a device or a pipe cannot hang or exhaust the process.
 std::string cascade_path(const ExtractionParams& p) {
-  return p.cascade.empty() ? std::string(SASL_DEFAULT_CASCADE) : p.cascade;
+  const std::string path = p.cascade.empty() ? std::string(SASL_DEFAULT_CASCADE) : p.cascade;
+  struct stat st {};
+  if (::stat(path.c_str(), &st) != 0) throw Error("cannot load the face cascade '" + path + "': file not found");
+  if (!S_ISREG(st.st_mode)) throw Error("cannot load the face cascade '" + path + "': not a regular file");
+  if (st.st_size > (64 << 20)) throw Error("cannot load the face cascade '" + path + "': larger than 64 MiB");
+  return path;
 }
 
 class HostCascadeDetector final : public FaceDetector {

@@ -15,6 +15,7 @@
 
 #include "sasl/analysis.hpp"
 #include "sasl/error.hpp"
+#include "pipeline.hpp"
 #include "sasl/model.hpp"
 
 namespace {
@@ -199,3 +200,24 @@ TEST(UntrustedFiles, FeatureFileCountsBeyondTheFileAreRefused) {
 }
 
 }  // namespace
+
+// A model file names its cascade (extraction.cascade): a device, a folder or a missing path is
+// refused with one line before anything is opened, so such a model cannot hang or exhaust sasl.
+TEST(UntrustedFiles, CascadePathsThatAreNotRegularFilesAreRefused) {
+  for (const char* path : {"/dev/zero", "/tmp", "/nonexistent/cascade.xml"}) {
+    sasl::ExtractionParams p = sasl::ExtractionParams::for_preset(sasl::Preset::Default);
+    p.cascade = path;
+    for (bool plain : {false, true}) {
+      p.plain = plain;
+      try {
+        (void)sasl::pipeline::make_host_face_detector(p);
+        ADD_FAILURE() << path << " was accepted as a cascade";
+      } catch (const sasl::Error& e) {
+        const std::string what = e.what();
+        EXPECT_NE(what.find(path), std::string::npos) << what;
+        EXPECT_TRUE(what.find("not a regular file") != std::string::npos || what.find("not found") != std::string::npos)
+            << what;
+      }
+    }
+  }
+}
