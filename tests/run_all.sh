@@ -16,6 +16,8 @@ ctest --test-dir build --output-on-failure -j "$jobs"
 echo "== Python and Blender tests (pytest)"
 # Debian's interpreter: the one the module is built for and Blender runs.
 /usr/bin/python3 -m pytest -q tests/python -p no:cacheprovider
+echo "== The main job on the bundled clip and model (tools/run_demo.sh)"
+bash tools/run_demo.sh
 if [ "${SASL_RELIABILITY:-1}" != 0 ]; then
   echo "== C++ unit tests under AddressSanitizer and UndefinedBehaviorSanitizer (tools/run_sanitizers.sh)"
   bash tools/run_sanitizers.sh

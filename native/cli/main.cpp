@@ -9,6 +9,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstring>
+#include <filesystem>
 #include <iostream>
 #include <map>
 #include <set>
@@ -474,14 +475,15 @@ int cmd_batch(const Args& a) {
   }
   const std::vector<std::string> workers = batch_workers(a.get("--devices", "cpu"), jobs);
   // Two videos with the same name would write the same CSV: refuse before any work.
-  std::map<std::string, std::string> outputs;
   const std::string dir = a.get("--out-dir");
+  std::vector<std::string> outputs;           // each video's CSV, in input order
+  std::map<std::string, std::string> writer;  // CSV -> the video that writes it
   for (const std::string& v : a.positional) {
-    std::string stem = v.substr(v.find_last_of('/') == std::string::npos ? 0 : v.find_last_of('/') + 1);
-    if (const size_t dot = stem.find_last_of('.'); dot != std::string::npos && dot > 0) stem = stem.substr(0, dot);
-    const std::string out = dir + "/" + stem + ".csv";
-    if (outputs.count(out)) throw UsageError("videos '" + outputs[out] + "' and '" + v + "' would both write " + out);
-    outputs[out] = v;
+    const std::string out = dir + "/" + std::filesystem::path(v).stem().string() + ".csv";
+    if (const auto it = writer.find(out); it != writer.end())
+      throw UsageError("videos '" + it->second + "' and '" + v + "' would both write " + out);
+    writer[out] = v;
+    outputs.push_back(out);
   }
   const WristModel model = WristModel::load(a.get("--model"));
   const ExtractionParams p = extraction_params(a, model.extraction);
@@ -498,9 +500,7 @@ int cmd_batch(const Args& a) {
   long long frames = 0;
   const auto start = std::chrono::steady_clock::now();
   analyse_batch(a.positional, p, &model, workers, o, [&](BatchVideoResult& r) {
-    std::string out;
-    for (const auto& kv : outputs)
-      if (kv.second == r.video) out = kv.first;
+    const std::string& out = outputs[static_cast<size_t>(r.index)];
     if (r.ok) {
       try {
         write_predictions_csv(out, r.result);

@@ -11,6 +11,8 @@
 // no videoio), under $SASL_CUDA_CLIPS, ./tests/data/generated or the source tree, else
 // SASL_SHARED_DIR/real/*.mp4 where OpenCV can read them. The CUDA tests skip without a device.
 #include <gtest/gtest.h>
+
+#include <functional>
 #include <unistd.h>
 
 #include <algorithm>
@@ -188,23 +190,34 @@ void expect_same(const WristPrediction& a, const WristPrediction& b, const std::
 
 }  // namespace
 
+namespace {
+
+// Twelve synthetic rows through the classifier, with and without probabilities, each compared by
+// `same` with WristModel::predict (libsvm) on that row; then the empty and bad calls.
+void check_against_wrist_model(Classifier& classifier, const WristModel& model,
+                               const std::function<void(const WristPrediction&, const WristPrediction&, const std::string&)>& same) {
+  const int n = 12;
+  const std::vector<float> rows = synthetic_rows(n, 5);
+  for (const bool probabilities : {true, false}) {
+    const std::vector<WristPrediction> batch = classifier.predict(rows.data(), n, probabilities);
+    ASSERT_EQ(batch.size(), static_cast<size_t>(n));
+    for (int r = 0; r < n; ++r) {
+      const std::vector<float> row(rows.begin() + r * 1200, rows.begin() + (r + 1) * 1200);
+      same(batch[static_cast<size_t>(r)], model.predict(row, probabilities), "row " + std::to_string(r));
+    }
+  }
+  EXPECT_TRUE(classifier.predict(nullptr, 0, true).empty());
+  EXPECT_THROW(classifier.predict(nullptr, 2, true), Error);
+}
+
+}  // namespace
+
 TEST(Classifier, LibsvmClassifierIsWristModelPredict) {
   if (!fs::exists(kModel)) GTEST_SKIP() << kModel << " not found";
   const WristModel model = WristModel::load(kModel);
   auto classifier = make_libsvm_classifier(model);
   EXPECT_EQ(classifier->name(), "libsvm (CPU)");
-  const int n = 12;
-  const std::vector<float> rows = synthetic_rows(n, 5);
-  for (const bool probabilities : {true, false}) {
-    const std::vector<WristPrediction> batch = classifier->predict(rows.data(), n, probabilities);
-    ASSERT_EQ(batch.size(), static_cast<size_t>(n));
-    for (int r = 0; r < n; ++r) {
-      const std::vector<float> row(rows.begin() + r * 1200, rows.begin() + (r + 1) * 1200);
-      expect_same(batch[static_cast<size_t>(r)], model.predict(row, probabilities), "row " + std::to_string(r));
-    }
-  }
-  EXPECT_TRUE(classifier->predict(nullptr, 0, true).empty());
-  EXPECT_THROW(classifier->predict(nullptr, 2, true), Error);
+  check_against_wrist_model(*classifier, model, expect_same);
 }
 
 TEST(Classifier, CpuBackendClassifierGivesLibsvmsCells) {
@@ -212,27 +225,16 @@ TEST(Classifier, CpuBackendClassifierGivesLibsvmsCells) {
   const WristModel model = WristModel::load(kModel);
   auto classifier = make_backend("cpu")->make_classifier(model);
   EXPECT_EQ(classifier->name(), "batched SVM (CPU)");
-  const int n = 12;
-  const std::vector<float> rows = synthetic_rows(n, 5);
-  for (const bool probabilities : {true, false}) {
-    const std::vector<WristPrediction> batch = classifier->predict(rows.data(), n, probabilities);
-    ASSERT_EQ(batch.size(), static_cast<size_t>(n));
-    for (int r = 0; r < n; ++r) {
-      const std::vector<float> row(rows.begin() + r * 1200, rows.begin() + (r + 1) * 1200);
-      const WristPrediction& a = batch[static_cast<size_t>(r)];
-      const WristPrediction b = model.predict(row, probabilities);
-      EXPECT_EQ(a.right_cell, b.right_cell) << "row " << r;
-      EXPECT_EQ(a.left_cell, b.left_cell) << "row " << r;
-      EXPECT_NEAR(a.right_conf, b.right_conf, 1e-6) << "row " << r;
-      EXPECT_NEAR(a.left_conf, b.left_conf, 1e-6) << "row " << r;
-      ASSERT_EQ(a.right_prob.size(), b.right_prob.size());
-      ASSERT_EQ(a.left_prob.size(), b.left_prob.size());
-      for (size_t c = 0; c < a.right_prob.size(); ++c) EXPECT_NEAR(a.right_prob[c], b.right_prob[c], 1e-9);
-      for (size_t c = 0; c < a.left_prob.size(); ++c) EXPECT_NEAR(a.left_prob[c], b.left_prob[c], 1e-9);
-    }
-  }
-  EXPECT_TRUE(classifier->predict(nullptr, 0, true).empty());
-  EXPECT_THROW(classifier->predict(nullptr, 2, true), Error);
+  check_against_wrist_model(*classifier, model, [](const WristPrediction& a, const WristPrediction& b, const std::string& row) {
+    EXPECT_EQ(a.right_cell, b.right_cell) << row;
+    EXPECT_EQ(a.left_cell, b.left_cell) << row;
+    EXPECT_NEAR(a.right_conf, b.right_conf, 1e-6) << row;
+    EXPECT_NEAR(a.left_conf, b.left_conf, 1e-6) << row;
+    ASSERT_EQ(a.right_prob.size(), b.right_prob.size());
+    ASSERT_EQ(a.left_prob.size(), b.left_prob.size());
+    for (size_t c = 0; c < a.right_prob.size(); ++c) EXPECT_NEAR(a.right_prob[c], b.right_prob[c], 1e-9);
+    for (size_t c = 0; c < a.left_prob.size(); ++c) EXPECT_NEAR(a.left_prob[c], b.left_prob[c], 1e-9);
+  });
 }
 
 TEST(Classifier, RefusesAModelWithoutSvms) {
