@@ -128,8 +128,10 @@ def animate_one(video, args, out_dir, result=None):
             if os.path.exists(part):
                 os.remove(part)
     write_summary(video, args, out_dir, summary=summary, seconds=time.monotonic() - started)
+    for line in summary.warnings.splitlines():
+        print(f"{stem}: warning: {line}", flush=True)
     return (f"{stem}: {summary.frames} frames, {summary.processed} processed, {summary.faces} faces found, "
-            f"{summary.fps:.0f} frames/s analysis; wrote " + ", ".join(os.path.basename(outputs[k]) for k in
+            f"{summary.held} held, {summary.fps:.0f} frames/s analysis; wrote " + ", ".join(os.path.basename(outputs[k]) for k in
                                                                           ("blend", "csv", "mp4") if k in outputs))
 
 
@@ -143,7 +145,8 @@ def write_summary(video, args, out_dir, summary=None, error=None, seconds=None):
     record = {"video": os.path.abspath(video), "stem": stem, "status": "ok" if ok and error is None else "failed",
               "error": None if error is None else str(error),
               "frames": summary.frames if ok else None, "processed": summary.processed if ok else None,
-              "faces": summary.faces if ok else None, "fps": round(summary.fps, 3) if ok else None,
+              "faces": summary.faces if ok else None, "held": summary.held if ok else None,
+              "warnings": summary.warnings.splitlines() if ok else [], "fps": round(summary.fps, 3) if ok else None,
               "seconds": None if seconds is None else round(seconds, 3), "outputs": outputs if ok else {},
               "model": os.path.abspath(args.model) if args.model else "", "preset": args.preset, "set": args.set,
               "render": args.render, "interpolation": args.interpolation, "backend": args.backend,

@@ -80,8 +80,11 @@ def apply_analysis(context, inputs, result):
         summary = animate.apply_result(context, s, result, inputs.video)
     except animate.AnimateError as e:
         return {'CANCELLED'}, 'ERROR', f"the analysis finished but nothing was keyed: {e}"
-    return {'FINISHED'}, 'INFO', (f"{summary.video}: {summary.frames} frames, {summary.processed} processed, "
-                                  f"{summary.faces} faces, {summary.fps:.0f} frames/s")
+    message = (f"{summary.video}: {summary.frames} frames, {summary.processed} processed, {summary.faces} faces, "
+               f"{summary.held} held, {summary.fps:.0f} frames/s")
+    if summary.warnings:
+        return {'FINISHED'}, 'WARNING', message + "; " + "; ".join(summary.warnings.splitlines())
+    return {'FINISHED'}, 'INFO', message
 
 
 CANCELLED_MESSAGE = "cancelled: the scene is unchanged"

@@ -45,8 +45,10 @@ class SASL_PT_main(SidebarPanel, bpy.types.Panel):
         if r.frames:
             box = layout.box()
             box.label(text=r.video, icon='FILE_MOVIE')
-            box.label(text=f"{r.frames} frames, {r.processed} processed, {r.faces} faces")
+            box.label(text=f"{r.frames} frames, {r.processed} processed, {r.faces} faces, {r.held} held")
             box.label(text=f"{r.fps:.0f} frames per second")
+            for line in r.warnings.splitlines():
+                box.label(text=line, icon='ERROR')
 
 
 class SASL_PT_rig(SidebarPanel, bpy.types.Panel):

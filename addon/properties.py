@@ -80,7 +80,9 @@ class SASL_PG_result(bpy.types.PropertyGroup):
     frames: IntProperty(name="Frames")
     processed: IntProperty(name="Processed frames")
     faces: IntProperty(name="Faces found")
+    held: IntProperty(name="Held faces", description="Frames without a detected face that were given the last face found")
     fps: FloatProperty(name="Frames per second")
+    warnings: StringProperty(name="Warnings", description="What the backend changed to carry on, one per line")
 
 
 SASL_PG_params = None  # built in register(), from the native parameter table

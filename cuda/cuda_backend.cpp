@@ -227,7 +227,7 @@ px::HsvTables hsv_tables() {
 
 class CudaStages final : public pipeline::FrameStages {
  public:
-  CudaStages(const ExtractionParams& p, const CudaOptions& o) : p_(p), o_(o) {
+  CudaStages(const ExtractionParams& p, const CudaOptions& o) : p_(p), o_(o), capacity_(o.slots) {
     if (o_.slots < 1 || o_.slots > 64) throw Error("backend 'cuda': slots must be 1..64");
     use_device(o_.device);
   }
@@ -237,20 +237,21 @@ class CudaStages final : public pipeline::FrameStages {
     quietly([&] { sync_all(); });
   }
 
-  int batch_capacity() const override { return o_.slots; }
+  int batch_capacity() const override { return capacity_; }
+  std::vector<std::string> warnings() const override { return warnings_; }
 
-  void prefetch(const std::vector<cv::Mat>& frames) override {
-    if (frames.empty()) return;
+  size_t prefetch(const std::vector<cv::Mat>& frames) override {
+    if (frames.empty()) return 0;
     use_device(o_.device);
     init(frames.front().size());
     sync_all();
     reset_queue();
-    if (static_cast<int>(frames.size()) > o_.slots) throw Error("backend 'cuda': more frames than slots in one prefetch");
-    for (size_t i = 0; i < frames.size(); ++i) {
-      Slot& s = slot(static_cast<int>(i));
-      start_phase_a(s, frames[i]);
+    const size_t n = std::min(frames.size(), ensure_slots(frames.size()));
+    for (size_t i = 0; i < n; ++i) {
+      start_phase_a(*slots_[i], frames[i]);
       queue_.push_back(static_cast<int>(i));
     }
+    return n;
   }
 
   void begin_frame(const cv::Mat& bgr) override {
@@ -266,7 +267,8 @@ class CudaStages final : public pipeline::FrameStages {
     sync_all();
     reset_queue();
     current_ = 0;
-    start_phase_a(slot(0), bgr);
+    ensure_slots(1);
+    start_phase_a(*slots_[0], bgr);
   }
 
   pipeline::GreyFrame grey() override {
@@ -374,6 +376,10 @@ class CudaStages final : public pipeline::FrameStages {
     n_ = static_cast<size_t>(size.area());
     try {
       allocate_video_state();
+    } catch (const OutOfMemory& e) {
+      n_ = 0;
+      throw Error("backend 'cuda': out of device memory for the video's state at " + std::to_string(size.width) + "x" +
+                  std::to_string(size.height) + " (" + e.what() + "); use --backend cpu");
     } catch (...) {
       n_ = 0;  // try again on the next frame rather than run with half the state
       throw;
@@ -410,9 +416,28 @@ class CudaStages final : public pipeline::FrameStages {
     stream_a_.sync();
   }
 
-  Slot& slot(int i) {
-    while (static_cast<int>(slots_.size()) <= i) {
-      auto s = std::make_unique<Slot>();
+  // Slots for `wanted` frames in flight (at most the capacity). Out of device (or pinned host)
+  // memory on the way: the slots made so far become the capacity, said once in warnings(), and
+  // the work carries on with them; with not even one slot it is an error. Returns the slots there are.
+  size_t ensure_slots(size_t wanted) {
+    wanted = std::min(wanted, static_cast<size_t>(capacity_));
+    try {
+      while (slots_.size() < wanted) add_slot();
+    } catch (const OutOfMemory& e) {
+      if (slots_.empty())
+        throw Error("backend 'cuda': out of device memory for one " + std::to_string(size_.width) + "x" +
+                    std::to_string(size_.height) + " frame (" + e.what() + "); use --backend cpu");
+      warnings_.push_back("CUDA device " + std::to_string(o_.device) + " ran out of memory with " +
+                          std::to_string(slots_.size() + 1) + " frames in flight: carried on with " +
+                          std::to_string(slots_.size()) + " (the results do not depend on it)");
+      capacity_ = static_cast<int>(slots_.size());
+    }
+    return slots_.size();
+  }
+
+  void add_slot() {
+    {
+      auto s = std::make_unique<Slot>();  // freed again if an allocation below fails
       const size_t features = static_cast<size_t>(p_.feature_width) * p_.feature_height;
       s->bgr.allocate(3 * n_);
       s->grey.allocate(n_);
@@ -438,7 +463,6 @@ class CudaStages final : public pipeline::FrameStages {
       s->phase_a_done.create();
       slots_.push_back(std::move(s));
     }
-    return *slots_[i];
   }
 
   void sync_all() {
@@ -591,6 +615,8 @@ class CudaStages final : public pipeline::FrameStages {
   DeviceArray<uint8_t> ring_;
   DeviceArray<float> weight_, var_, mean_;
   DeviceArray<uint8_t> modes_;
+  int capacity_;  // frames in flight at most: o_.slots, or fewer after running out of memory
+  std::vector<std::string> warnings_;
   std::vector<std::unique_ptr<Slot>> slots_;
   std::vector<int> queue_;
   size_t next_ = 0;
@@ -734,6 +760,34 @@ cv::Mat area_resize(const cv::Mat& img_in, int width, int height, int device) {
   cv::Mat out(height, width, CV_8U);
   download_to(out.data, d_out.get(), out.total(), ts.s.get());
   return out;
+}
+
+size_t DeviceMemoryBallast::free_bytes(int device) {
+  use_device(device);
+  size_t free = 0, total = 0;
+  SASL_CUDA_CHECK(cudaMemGetInfo(&free, &total));
+  return free;
+}
+
+DeviceMemoryBallast::DeviceMemoryBallast(size_t keep_free_bytes, int device) : device_(device) {
+  check_device(device);
+  // Large blocks first, then smaller ones, so that what is left is close to keep_free_bytes.
+  for (size_t block = size_t(1) << 30; block >= (size_t(1) << 20); block /= 2) {
+    while (free_bytes(device) > keep_free_bytes + block) {
+      void* p = nullptr;
+      if (cudaMalloc(&p, block) != cudaSuccess) {
+        cudaGetLastError();
+        break;
+      }
+      blocks_.push_back(p);
+      held_ += block;
+    }
+  }
+}
+
+DeviceMemoryBallast::~DeviceMemoryBallast() {
+  quietly([&] { use_device(device_); });
+  for (void* p : blocks_) cudaFree(p);
 }
 
 }  // namespace cuda_kernels

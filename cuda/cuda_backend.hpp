@@ -11,6 +11,7 @@
 //         as integer block means
 #pragma once
 #include <memory>
+#include <vector>
 
 #include <opencv2/core.hpp>
 
@@ -40,6 +41,23 @@ void colour(const cv::Mat& bgr, cv::Mat& grey, cv::Mat& hsv, int device = 0);
 cv::Mat erode_dilate(const cv::Mat& mask, int erode_side, int dilate_side, int device = 0);
 // Integer-ratio area resize (stages::area_resize_is_block_mean must hold).
 cv::Mat area_resize(const cv::Mat& img, int width, int height, int device = 0);
+
+// Takes device memory until about keep_free_bytes are left free on the device, and gives it back
+// when destroyed: the tests of running out of device memory. Throws sasl::Error without a device.
+class DeviceMemoryBallast {
+ public:
+  DeviceMemoryBallast(size_t keep_free_bytes, int device = 0);
+  ~DeviceMemoryBallast();
+  DeviceMemoryBallast(const DeviceMemoryBallast&) = delete;
+  DeviceMemoryBallast& operator=(const DeviceMemoryBallast&) = delete;
+  size_t held_bytes() const { return held_; }
+  static size_t free_bytes(int device = 0);  // cudaMemGetInfo's free memory now
+
+ private:
+  std::vector<void*> blocks_;
+  size_t held_ = 0;
+  int device_;
+};
 }  // namespace cuda_kernels
 
 }  // namespace sasl

@@ -30,6 +30,12 @@ class GpuClassifier final : public Classifier {
         left_(checked_svm(model.left()), model.feature_size()) {}
 
   std::string name() const override { return "GPU SVM (CUDA device " + std::to_string(device_) + ")"; }
+  std::vector<std::string> warnings() const override {
+    std::vector<std::string> all;
+    for (const GpuSvm* svm : {&right_, &left_})
+      for (const std::string& w : svm->warnings()) all.push_back((svm == &right_ ? "right wrist " : "left wrist ") + w);
+    return all;
+  }
 
   std::vector<WristPrediction> predict(const float* features, int n, bool with_probabilities) override {
     if (n < 0 || (n > 0 && !features)) throw Error("predict: no features");

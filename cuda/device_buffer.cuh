@@ -34,6 +34,11 @@ class DeviceBuffer {
     if (n) SASL_CUDA_CHECK(cudaMemcpyAsync(ptr_, host, n * sizeof(T), cudaMemcpyHostToDevice, stream));
   }
   T* get() const { return ptr_; }
+  void release() noexcept {
+    if (ptr_) cudaFree(ptr_);
+    ptr_ = nullptr;
+    capacity_ = 0;
+  }
 
  private:
   T* ptr_ = nullptr;

@@ -128,6 +128,8 @@ struct GpuSvm::Impl {
   DeviceBuffer<double> d_sv, d_coef, d_rho, d_K, d_dec;
   DeviceBuffer<int> d_pair_i, d_pair_j, d_start, d_nsv, d_winner;
   DeviceBuffer<float> d_x;
+  int max_chunk = 1 << 30;            // rows per chunk at most (lowered after running out of device memory)
+  std::vector<std::string> warnings;  // what running out of memory changed
 
   void check_input(const float* features, int n, int in_dim) const {
     if (n < 0 || (n > 0 && !features)) throw Error("SVM prediction: no features");
@@ -171,10 +173,28 @@ struct GpuSvm::Impl {
         std::max<long long>(1, std::min<long long>({static_cast<long long>(n), budget / widest, 65535LL * kTileRows})));
     if (const char* rows = std::getenv("SASL_GPU_SVM_CHUNK_ROWS"))  // tests: force several chunks
       chunk = std::max(1, std::min(chunk, std::atoi(rows) > 0 ? std::atoi(rows) : chunk));
-    d_x.ensure(static_cast<size_t>(chunk) * dim);
-    d_K.ensure(static_cast<size_t>(chunk) * std::max(l, 1));
-    d_dec.ensure(static_cast<size_t>(chunk) * npairs);
-    d_winner.ensure(static_cast<size_t>(chunk));
+    chunk = std::min(chunk, max_chunk);
+    const int asked = chunk;
+    // Out of device memory: halve the rows per chunk and carry on (the answers do not depend on it).
+    for (;;) {
+      try {
+        d_x.ensure(static_cast<size_t>(chunk) * dim);
+        d_K.ensure(static_cast<size_t>(chunk) * std::max(l, 1));
+        d_dec.ensure(static_cast<size_t>(chunk) * npairs);
+        d_winner.ensure(static_cast<size_t>(chunk));
+        break;
+      } catch (const OutOfMemory& e) {
+        d_x.release();
+        d_K.release();
+        d_dec.release();
+        d_winner.release();
+        if (chunk == 1) throw Error(std::string("GPU SVM: out of device memory for one row (") + e.what() + ")");
+        chunk = max_chunk = chunk / 2;
+      }
+    }
+    if (chunk < asked)
+      warnings.push_back("GPU SVM: out of device memory with " + std::to_string(asked) +
+                         " rows at once: carried on with " + std::to_string(chunk) + " (the results do not depend on it)");
     const cudaStream_t s = stream;
     for (int r0 = 0; r0 < n; r0 += chunk) {
       const int m = std::min(chunk, n - r0);
@@ -250,6 +270,10 @@ int GpuSvm::nr_class() const { return impl_->ovo.nr_class; }
 int GpuSvm::dim() const { return impl_->ovo.dim; }
 int GpuSvm::support_vectors() const { return impl_->ovo.l; }
 const std::vector<int>& GpuSvm::labels() const { return impl_->ovo.labels; }
+std::vector<std::string> GpuSvm::warnings() const {
+  std::lock_guard<std::mutex> lock(impl_->mutex);
+  return impl_->warnings;
+}
 bool GpuSvm::has_probability() const { return impl_->ovo.probability; }
 
 void GpuSvm::set_stream(void* cuda_stream) {

@@ -14,6 +14,7 @@
 // Host-only header (no CUDA headers, no libsvm header).
 #pragma once
 #include <memory>
+#include <string>
 #include <vector>
 
 struct svm_model;  // libsvm
@@ -36,6 +37,8 @@ class GpuSvm {
   int support_vectors() const;
   const std::vector<int>& labels() const;  // libsvm's class order (svm_get_labels)
   bool has_probability() const;            // probA and probB present (svm_check_probability_model)
+  // What running out of device memory changed (fewer rows at once), one line each.
+  std::vector<std::string> warnings() const;
 
   // features: n rows of dim floats (the [0,1] feature vectors libsvm would see as doubles).
   // Returns svm_predict's label per row.

@@ -87,6 +87,8 @@ def apply_result(context, settings, result, video):
     summary.frames = result["frame_count"]
     summary.processed = len(processed)
     summary.faces = int(result["face_found"].sum())
+    summary.held = int(result.get("frames_with_held_face", 0))
+    summary.warnings = "\n".join(result.get("warnings", []))
     summary.fps = result["frame_count"] / max(result["seconds"], 1e-9)
     summary.video = os.path.basename(video)
     if frames:

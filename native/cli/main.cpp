@@ -237,6 +237,11 @@ AnalysisOptions analysis_options(const Args& a, const std::string& what) {
   return o;
 }
 
+// What the backend changed to carry on (out of device memory), on stderr whether or not --quiet.
+void print_warnings(const std::string& video, const AnalysisResult& r) {
+  for (const std::string& w : r.warnings) std::fprintf(stderr, "warning: %s: %s\n", video.c_str(), w.c_str());
+}
+
 void print_summary(const std::string& video, const AnalysisResult& r, const char* preset) {
   int nonempty = 0, processed = r.processed();
   for (const auto& f : r.frames) nonempty += f.features.processed && f.features.cleaned_pixels > 0;
@@ -247,6 +252,7 @@ void print_summary(const std::string& video, const AnalysisResult& r, const char
               r.faces_found(), r.frames.size(), 100.0 * r.faces_found() / r.frames.size(), r.frames_with_held_face(),
               processed, nonempty, processed, processed ? 100.0 * nonempty / processed : 0.0);
   std::printf("  %.2f s, %.1f frames/s end to end\n", r.seconds, r.frames.size() / std::max(r.seconds, 1e-9));
+  print_warnings(video, r);
 }
 
 int cmd_extract(const Args& a) {
@@ -269,6 +275,7 @@ int cmd_extract(const Args& a) {
     }
   }
   if (!a.has("--quiet")) print_summary(a.positional[0], r, preset_name(p.preset));
+  else print_warnings(a.positional[0], r);
   return 0;
 }
 
@@ -291,6 +298,7 @@ std::vector<TrainingSample> load_samples(const Args& a, int every, const GridPar
       AnalysisOptions o = analysis_options(a, "extract " + source);
       o.keep_features = true;
       const AnalysisResult r = analyse_video(source, wanted, nullptr, o);
+      print_warnings(source, r);
       ff.params = wanted;
       for (const auto& f : r.frames) ff.frames.push_back(f.features);
     }
@@ -458,6 +466,8 @@ int cmd_predict(const Args& a) {
                    r.frames.size(), a.positional[0].c_str());
     print_summary(a.positional[0], r, preset_name(p.preset));
     std::printf("  wrote %s\n", a.get("--out").c_str());
+  } else {
+    print_warnings(a.positional[0], r);
   }
   return 0;
 }
@@ -516,6 +526,7 @@ int cmd_batch(const Args& a) {
       return true;
     }
     frames += static_cast<long long>(r.result.frames.size());
+    print_warnings(r.video, r.result);
     if (!quiet)
       std::printf("%s: %zu frames, processed %d, faces %d, held face %d, %.1f frames/s on %s -> %s\n", r.video.c_str(),
                   r.result.frames.size(), r.result.processed(), r.result.faces_found(), r.result.frames_with_held_face(),

@@ -68,6 +68,7 @@ py::dict to_python(const AnalysisResult& r, const WristModel* model, bool with_f
     return !f.features.face_found && f.features.face_used.area() > 0;
   });
   d["frames_with_held_face"] = r.frames_with_held_face();
+  d["warnings"] = r.warnings;  // what the backend changed to carry on (out of device memory)
   d["processed"] = column<bool>(r, [](const FramePrediction& f) { return f.features.processed; });
   d["moving_pixels"] = column<int32_t>(r, [](const FramePrediction& f) { return int32_t(f.features.motion_pixels); });
   d["cleaned_pixels"] = column<int32_t>(r, [](const FramePrediction& f) { return int32_t(f.features.cleaned_pixels); });

@@ -180,6 +180,9 @@ AnalysisResult analyse_video(const std::string& path, const ExtractionParams& pa
   if (pending) finish(*pending);
   if (timing) timing->loop_seconds = (steady_now_ns() - loop_start) * 1e-9;
   if (result.frames.empty()) throw Error("video '" + path + "' has no frames");
+  result.warnings = extractor->warnings();
+  if (classifier)
+    for (std::string& w : classifier->warnings()) result.warnings.push_back(std::move(w));
   result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   return result;
 }

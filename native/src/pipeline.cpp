@@ -301,16 +301,19 @@ std::vector<FrameFeatures> PipelineExtractor::process_batch(const std::vector<cv
     throw Error("process_batch: stage image list and frame list differ in length");
   StageTimer total(stage_slot(times_, &StageTimes::extract_ns));
   std::vector<FrameFeatures> out(frames.size());
-  const size_t capacity = static_cast<size_t>(std::max(1, stages_->batch_capacity()));
-  for (size_t start = 0; start < frames.size(); start += capacity) {
-    const size_t end = std::min(frames.size(), start + capacity);
+  for (const cv::Mat& f : frames) logic_.check(f);  // refuse a bad frame before any work starts
+  for (size_t start = 0, end = 0; start < frames.size(); start = end) {
+    // The capacity may shrink from one chunk to the next (CUDA out of device memory).
+    const size_t capacity = static_cast<size_t>(std::max(1, stages_->batch_capacity()));
+    end = std::min(frames.size(), start + capacity);
     const std::vector<cv::Mat> chunk(frames.begin() + static_cast<std::ptrdiff_t>(start),
                                      frames.begin() + static_cast<std::ptrdiff_t>(end));
-    for (const cv::Mat& f : chunk) logic_.check(f);  // refuse a bad frame before any work starts
     finishing_on_error(*stages_, [&] {
       {
         StageTimer timer(stage_slot(times_, &StageTimes::colour_ns));  // CUDA: uploads, starts phase A
-        stages_->prefetch(chunk);
+        const size_t taken = stages_->prefetch(chunk);
+        if (taken < 1 || taken > chunk.size()) throw Error("process_batch: the backend took no frames");
+        end = start + taken;
       }
       for (size_t i = start; i < end; ++i)
         run_frame(logic_, *detector_, *stages_, frames[i], out[i], stages.empty() ? nullptr : stages[i], times_);

@@ -96,8 +96,10 @@ class FrameStages {
  public:
   virtual ~FrameStages() = default;
   // Throughput mode: the frames that will come next (in order, already checked), so a backend can
-  // start on them early. begin_frame() is still called for each.
-  virtual void prefetch(const std::vector<cv::Mat>& /*frames*/) {}
+  // start on them early. begin_frame() is still called for each. Returns how many of them (from the
+  // front, at least one) it took: fewer when it could not hold them all (CUDA out of device memory);
+  // the rest come in the next prefetch.
+  virtual size_t prefetch(const std::vector<cv::Mat>& frames) { return frames.size(); }
   virtual int batch_capacity() const { return 1; }
   virtual void begin_frame(const cv::Mat& bgr) = 0;
   virtual GreyFrame grey() = 0;
@@ -110,6 +112,7 @@ class FrameStages {
   // pixels 0): a frame's results must not depend on whether its stage images were asked for.
   virtual void masks(const cv::Mat& bgr, const MaskPlan& plan, FrameFeatures& out, StageImages* st) = 0;
   virtual void finish() {}
+  virtual std::vector<std::string> warnings() const { return {}; }  // see Extractor::warnings
 
   // Per-stage timing (null: none). run_frame() times each call above as a whole; a backend that
   // can split masks() adds its parts to times()->skin_ns, morphology_ns and align_resize_ns.
@@ -142,6 +145,7 @@ class PipelineExtractor final : public Extractor {
                                            const std::vector<StageImages*>& stages) override;
   int batch_size() const override { return stages_->batch_capacity(); }
   void set_stage_times(StageTimes* times) override;
+  std::vector<std::string> warnings() const override { return stages_->warnings(); }
 
  private:
   StageTimes* times_ = nullptr;

@@ -56,6 +56,9 @@ struct AnalysisResult {
   double fps = 0;
   cv::Size size;
   double seconds = 0;  // wall time of extraction + prediction
+  // What the backend had to change to carry on (CUDA out of device memory: fewer frames or rows at
+  // once), one line each; the results are the same as without.
+  std::vector<std::string> warnings;
   int faces_found() const;
   int processed() const;
   // Frames without a detected face that were given the last face found (face_reuse_last).

@@ -56,6 +56,9 @@ class Extractor {
   // From now on, add each stage's wall time to *times (null: stop timing). An extractor that cannot
   // time its stages leaves it untouched.
   virtual void set_stage_times(StageTimes* /*times*/) {}
+  // What the extractor had to change to carry on (CUDA: fewer frames in flight after running out
+  // of device memory), one line each, for the user; empty when nothing was.
+  virtual std::vector<std::string> warnings() const { return {}; }
 };
 
 class Backend {

@@ -97,6 +97,9 @@ class Classifier {
   // features: n rows of feature_size() floats each (feature_vector(): [0,1], row-major). Returns n
   // predictions. Throws sasl::Error (a cell outside the grid, a model without SVMs, a device error).
   virtual std::vector<WristPrediction> predict(const float* features, int n, bool with_probabilities) = 0;
+  // What it had to change to carry on (GPU: fewer rows at once after running out of device
+  // memory), one line each; empty when nothing was.
+  virtual std::vector<std::string> warnings() const { return {}; }
 };
 
 // The host classifier (the CPU backend's): both SVMs evaluated for a batch of rows at once with a
