@@ -27,6 +27,7 @@
 #include <algorithm>
 #include <thread>
 #include <array>
+#include <cstddef>
 #include <cstring>
 #include <string>
 #include <vector>
@@ -307,6 +308,17 @@ class CudaStages final : public pipeline::FrameStages {
     std::memcpy(s.h_params_b.get()->hue_table, table.data(), table.size());
     s.h_params_b.get()->shift_x = p_.grid_features ? 0 : plan.shift.x;  // grid features: no alignment shift
     s.h_params_b.get()->shift_y = p_.grid_features ? 0 : plan.shift.y;
+    // The features' source: the grid's region around the face used, or the (shifted) whole frame.
+    const cv::Rect region = p_.grid_features ? stages::grid_region(out.face_used) : cv::Rect({0, 0}, size_);
+    AreaRegion& r = s.h_params_b.get()->region;
+    r.x = region.x;
+    r.y = region.y;
+    r.width = region.width;
+    r.height = region.height;
+    r.scale_x = px::area_scale(region.width, p_.feature_width);
+    r.scale_y = px::area_scale(region.height, p_.feature_height);
+    r.on_device = !block_mean_ && stages::area_resize_is_general(region.size(), p_.feature_width, p_.feature_height);
+    s.resized_on_device = block_mean_ || r.on_device;
 
     set_sides(std::max(plan.fill_side, 1), px::composed_erode_side(plan.erode_side, plan.open_side),
               px::composed_dilate_side(plan.open_side, plan.dilate_side));
@@ -364,6 +376,7 @@ class CudaStages final : public pipeline::FrameStages {
     const void* frame_data = nullptr;
     bool has_motion = false;
     bool processed = false;
+    bool resized_on_device = false;    // its features come back resized (else complete() resizes on the host)
     FrameFeatures* pending = nullptr;  // phase B started, results not read yet
   };
 
@@ -409,7 +422,7 @@ class CudaStages final : public pipeline::FrameStages {
       ring_.allocate(static_cast<size_t>(p_.diff_span) * n_);
       ring_.zero(stream_a_.get());
     }
-    // Grid features crop a face-sized region: resized on the host from the downloaded mask, as the CPU does.
+    // Otherwise (grid features, other sizes) the general area path runs on the device where OpenCV takes it.
     block_mean_ = !p_.grid_features &&
                   stages::area_resize_is_block_mean(size_, p_.feature_width, p_.feature_height, block_x_, block_y_);
     if (block_mean_) inv_area_ = 1.f / static_cast<float>(block_x_ * block_y_);
@@ -454,7 +467,6 @@ class CudaStages final : public pipeline::FrameStages {
       s->h_bgr.allocate(3 * n_);
       s->h_grey.allocate(n_);
       s->h_features.allocate(features);
-      if (!block_mean_) s->h_cleaned.allocate(n_);
       s->h_count_a.allocate(1);
       s->h_count_b.allocate(1);
       s->h_params_a.allocate(1);
@@ -549,10 +561,15 @@ class CudaStages final : public pipeline::FrameStages {
     if (block_mean_) {
       launch_area_resize(s.cleaned.get(), w, s.features.get(), p_.feature_width, p_.feature_height, block_x_, block_y_,
                          inv_area_, c);
-      SASL_CUDA_CHECK(cudaMemcpyAsync(s.h_features.get(), s.features.get(), features, cudaMemcpyDeviceToHost, c));
     } else {
-      SASL_CUDA_CHECK(cudaMemcpyAsync(s.h_cleaned.get(), s.cleaned.get(), n_, cudaMemcpyDeviceToHost, c));
+      // The region is read on the device (params_b), so this one graph serves every face position;
+      // a frame whose region takes another OpenCV path is resized on the host in complete().
+      const auto* region = reinterpret_cast<const AreaRegion*>(reinterpret_cast<const char*>(s.params_b.get()) +
+                                                               offsetof(FrameParamsB, region));
+      launch_general_area_resize(s.cleaned.get(), w, h, region, s.features.get(), p_.feature_width,
+                                 p_.feature_height, c);
     }
+    SASL_CUDA_CHECK(cudaMemcpyAsync(s.h_features.get(), s.features.get(), features, cudaMemcpyDeviceToHost, c));
     SASL_CUDA_CHECK(cudaMemcpyAsync(s.h_count_b.get(), s.count_b.get(), sizeof(unsigned), cudaMemcpyDeviceToHost, c));
   }
 
@@ -588,13 +605,19 @@ class CudaStages final : public pipeline::FrameStages {
     s.pending = nullptr;
     if (s.processed) out.cleaned_pixels = static_cast<int>(*s.h_count_b.get());
     cv::Mat features;
-    if (block_mean_) {
+    if (s.resized_on_device) {
       features = cv::Mat(p_.feature_height, p_.feature_width, CV_8U, s.h_features.get()).clone();
     } else {
-      // OpenCV's general area weights (or the grid's region): resize the downloaded mask on the
-      // host, as the CPU does (the mask is not shifted then, see masks()).
+      // A region OpenCV resizes on another path (an upscale, a 2x2 or integer ratio of the grid's
+      // region): the cleaned mask comes back and is resized on the host, as the CPU does (the mask
+      // already carries the alignment shift: the shift given here is none).
+      if (!s.h_cleaned.get()) s.h_cleaned.allocate(n_);
+      SASL_CUDA_CHECK(cudaMemcpyAsync(s.h_cleaned.get(), s.cleaned.get(), n_, cudaMemcpyDeviceToHost, s.stream_b.get()));
+      s.stream_b.sync();
       cv::Mat cleaned(size_, CV_8U, s.h_cleaned.get());
-      features = stages::feature_image(cleaned, out.face_used, {0, 0}, p_);
+      ExtractionParams shifted = p_;
+      shifted.align_faces = false;
+      features = stages::feature_image(cleaned, out.face_used, {0, 0}, shifted);
     }
     if (s.processed) out.features = features;
     return features;
@@ -757,6 +780,27 @@ cv::Mat area_resize(const cv::Mat& img_in, int width, int height, int device) {
   upload(d_in, img.data, img.total(), ts.s.get());
   launch_area_resize(d_in.get(), img.cols, d_out.get(), width, height, bx, by, 1.f / static_cast<float>(bx * by),
                      ts.s.get());
+  cv::Mat out(height, width, CV_8U);
+  download_to(out.data, d_out.get(), out.total(), ts.s.get());
+  return out;
+}
+
+cv::Mat general_area_resize(const cv::Mat& img_in, const cv::Rect& region, int width, int height, int device) {
+  CV_Assert(img_in.type() == CV_8U);
+  if (!stages::area_resize_is_general(region.size(), width, height))
+    throw Error("cuda_kernels::general_area_resize: not OpenCV's general area path");
+  TestStream ts(device);
+  const cv::Mat img = img_in.isContinuous() ? img_in : img_in.clone();
+  AreaRegion r{region.x, region.y, region.width, region.height, px::area_scale(region.width, width),
+               px::area_scale(region.height, height), 1};
+  DeviceArray<uint8_t> d_in, d_out;
+  DeviceArray<AreaRegion> d_region;
+  d_in.allocate(img.total());
+  d_out.allocate(static_cast<size_t>(width) * height);
+  d_region.allocate(1);
+  upload(d_in, img.data, img.total(), ts.s.get());
+  upload(d_region, &r, sizeof(r), ts.s.get());
+  launch_general_area_resize(d_in.get(), img.cols, img.rows, d_region.get(), d_out.get(), width, height, ts.s.get());
   cv::Mat out(height, width, CV_8U);
   download_to(out.data, d_out.get(), out.total(), ts.s.get());
   return out;

@@ -41,6 +41,9 @@ void colour(const cv::Mat& bgr, cv::Mat& grey, cv::Mat& hsv, int device = 0);
 cv::Mat erode_dilate(const cv::Mat& mask, int erode_side, int dilate_side, int device = 0);
 // Integer-ratio area resize (stages::area_resize_is_block_mean must hold).
 cv::Mat area_resize(const cv::Mat& img, int width, int height, int device = 0);
+// The region (pixels outside img count as 0) resized on OpenCV's general area path
+// (stages::area_resize_is_general(region.size(), width, height) must hold).
+cv::Mat general_area_resize(const cv::Mat& img, const cv::Rect& region, int width, int height, int device = 0);
 
 // Takes device memory until about keep_free_bytes are left free on the device, and gives it back
 // when destroyed: the tests of running out of device memory. Throws sasl::Error without a device.

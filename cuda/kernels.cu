@@ -173,6 +173,16 @@ __global__ void area_resize_kernel(const uint8_t* __restrict__ in, int width, ui
   out[oy * out_w + ox] = px::block_mean(in, static_cast<size_t>(width), ox, oy, bx, by, inv_area);
 }
 
+__global__ void general_area_resize_kernel(const uint8_t* __restrict__ in, int width, int height,
+                                           const AreaRegion* __restrict__ region, uint8_t* __restrict__ out,
+                                           int out_w, int out_h) {
+  const int dx = blockIdx.x * blockDim.x + threadIdx.x, dy = blockIdx.y * blockDim.y + threadIdx.y;
+  const AreaRegion r = *region;
+  if (!r.on_device || dx >= out_w || dy >= out_h) return;
+  out[dy * out_w + dx] = px::general_area_pixel(in, static_cast<size_t>(width), width, height, r.x, r.y, r.width,
+                                                r.height, r.scale_x, r.scale_y, dx, dy);
+}
+
 __global__ void skin_mask_kernel(const uint8_t* __restrict__ bgr, const FrameParamsB* __restrict__ fp, SkinTest t,
                                  uint8_t* __restrict__ out, int n) {
   const long long i = static_cast<long long>(blockIdx.x) * blockDim.x + threadIdx.x;
@@ -284,6 +294,14 @@ void launch_area_resize(const uint8_t* in, int width, uint8_t* out, int out_w, i
   const dim3 block(32, 8);
   const dim3 grid((out_w + 31) / 32, (out_h + 7) / 8);
   area_resize_kernel<<<grid, block, 0, stream>>>(in, width, out, out_w, out_h, block_x, block_y, inv_area);
+  SASL_CUDA_CHECK(cudaGetLastError());
+}
+
+void launch_general_area_resize(const uint8_t* in, int width, int height, const AreaRegion* region, uint8_t* out,
+                                int out_w, int out_h, cudaStream_t stream) {
+  const dim3 block(32, 8);
+  const dim3 grid((out_w + 31) / 32, (out_h + 7) / 8);
+  general_area_resize_kernel<<<grid, block, 0, stream>>>(in, width, height, region, out, out_w, out_h);
   SASL_CUDA_CHECK(cudaGetLastError());
 }
 

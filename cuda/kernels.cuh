@@ -23,9 +23,19 @@ struct FrameParamsA {
 };
 
 // Per-frame values of the mask phase (phase B).
+// The part of the cleaned mask the features are resized from, on OpenCV's general area path
+// (stages::area_resize_is_general): the grid's region around the face, or the whole frame. Pixels of
+// the region outside the frame count as 0.
+struct AreaRegion {
+  int x, y, width, height;
+  double scale_x, scale_y;  // px::area_scale(width, out_w), px::area_scale(height, out_h)
+  int on_device;            // 0: this frame's features are resized on the host (another path)
+};
+
 struct FrameParamsB {
   uint8_t hue_table[256];  // stages::skin_hue_table of this frame's nose patch
   int shift_x, shift_y;    // alignment translation
+  AreaRegion region;       // the general area resize (when the backend does not use the block mean)
 };
 
 // The saturation/value gate and the HSV division tables the skin test needs.
@@ -86,6 +96,12 @@ void check_morph_rows(int width, int max_k, int device);
 // Area resize for an integer ratio (stages::area_resize_is_block_mean): out is out_w x out_h.
 void launch_area_resize(const uint8_t* in, int width, uint8_t* out, int out_w, int out_h, int block_x, int block_y,
                         float inv_area, cudaStream_t stream);
+
+// General area resize of region->(x, y, width, height) of an 8-bit width x height image to
+// out_w x out_h (px::general_area_pixel); does nothing when region->on_device is 0. The region
+// is read on the device, so one captured graph serves every frame.
+void launch_general_area_resize(const uint8_t* in, int width, int height, const AreaRegion* region, uint8_t* out,
+                                int out_w, int out_h, cudaStream_t stream);
 
 // The binary skin mask (stage images only): skin(x, y) for every pixel.
 void launch_skin_mask(const uint8_t* bgr, const FrameParamsB* fp, SkinTest skin, uint8_t* out, int n,

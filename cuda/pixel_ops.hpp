@@ -248,6 +248,83 @@ SASL_PX_HD uint8_t block_mean(const uint8_t* in, size_t step, int ox, int oy, in
 }
 
 // ---------------------------------------------------------------------------------------------
+// INTER_AREA, general downscale (both ratios >= 1, not both integers): OpenCV 4.6 resizeArea_ with
+// the weights of computeResizeAreaTab. Along each axis, destination index d covers source
+// [d * scale, d * scale + scale) with scale = 1. / (dsize / (double)ssize); its weights are a
+// partial first pixel, whole pixels 1 / cell, a partial last pixel (cell: the covered length, at
+// most what is left of the source). Each output pixel sums, per source row in order, the row's
+// weighted pixels in float (buf += S * alpha), then the rows (sum += beta * buf), and rounds with
+// cvRound and saturation. Here one output pixel computes its own weights (in double, as OpenCV
+// does, then rounded to float), which is the same table entry for entry.
+struct AreaWeights {
+  int first = 0, last = 0;           // source indices [first, last] with non-zero weight
+  float head = 0, whole = 0, tail = 0;  // weight of `first` when has_head, of inner pixels, of `last` when has_tail
+  bool has_head = false, has_tail = false;
+};
+
+SASL_PX_HD AreaWeights area_weights(int ssize, double scale, int d) {
+  using rn::dadd;
+  using rn::ddiv;
+  using rn::dmul;
+  using rn::dsub;
+  const double fs1 = dmul(static_cast<double>(d), scale);
+  const double fs2 = dadd(fs1, scale);
+  const double left = dsub(static_cast<double>(ssize), fs1);
+  const double cell = scale < left ? scale : left;
+  int s1 = static_cast<int>(ceil(fs1)), s2 = static_cast<int>(floor(fs2));
+  if (s2 > ssize - 1) s2 = ssize - 1;
+  if (s1 > s2) s1 = s2;
+  AreaWeights w;
+  w.whole = static_cast<float>(ddiv(1.0, cell));
+  w.has_head = dsub(static_cast<double>(s1), fs1) > 1e-3;
+  if (w.has_head) w.head = static_cast<float>(ddiv(dsub(static_cast<double>(s1), fs1), cell));
+  w.first = w.has_head ? s1 - 1 : s1;
+  const double over = dsub(fs2, static_cast<double>(s2));
+  w.has_tail = over > 1e-3;
+  if (w.has_tail) {
+    double part = over < 1.0 ? over : 1.0;
+    if (cell < part) part = cell;
+    w.tail = static_cast<float>(ddiv(part, cell));
+  }
+  w.last = w.has_tail ? s2 : s2 - 1;  // whole pixels are [s1, s2)
+  return w;
+}
+
+SASL_PX_HD float area_weight(const AreaWeights& w, int s) {
+  if (w.has_head && s == w.first) return w.head;
+  if (w.has_tail && s == w.last) return w.tail;
+  return w.whole;
+}
+
+// cv::resize(INTER_AREA) scale for src -> dst pixels along one axis, as cv::resize computes it.
+SASL_PX_HD double area_scale(int ssize, int dsize) {
+  return rn::ddiv(1.0, rn::ddiv(static_cast<double>(dsize), static_cast<double>(ssize)));
+}
+
+// Output pixel (dx, dy) of resizing the region (rx, ry, rw, rh) of an 8-bit image (width x height,
+// `step` bytes a row; pixels of the region outside the image count as 0) to dw x dh, on the general
+// downscale path. scale_x = area_scale(rw, dw), scale_y = area_scale(rh, dh).
+SASL_PX_HD uint8_t general_area_pixel(const uint8_t* img, size_t step, int width, int height, int rx, int ry, int rw,
+                                      int rh, double scale_x, double scale_y, int dx, int dy) {
+  const AreaWeights wx = area_weights(rw, scale_x, dx), wy = area_weights(rh, scale_y, dy);
+  float sum = 0.f;
+  for (int sy = wy.first; sy <= wy.last; ++sy) {
+    const int y = ry + sy;
+    float buf = 0.f;
+    if (y >= 0 && y < height) {
+      const uint8_t* row = img + static_cast<size_t>(y) * step;
+      for (int sx = wx.first; sx <= wx.last; ++sx) {
+        const int x = rx + sx;
+        const float v = x >= 0 && x < width ? static_cast<float>(row[x]) : 0.f;
+        buf = fadd(buf, fmul(v, area_weight(wx, sx)));
+      }
+    }
+    sum = fadd(sum, fmul(area_weight(wy, sy), buf));
+  }
+  return sat_u8(round_even(sum));
+}
+
+// ---------------------------------------------------------------------------------------------
 // Running min / max over windows of k = 2r + 1 values along a line of n values (van Herk /
 // Gil-Werman). The line is padded with r neutral values on each side (255 for min, 0 for max:
 // pixels outside the image are ignored, as OpenCV's erode and dilate do by default), giving a

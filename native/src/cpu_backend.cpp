@@ -181,6 +181,16 @@ bool area_resize_is_block_mean(cv::Size src, int width, int height, int& block_x
   return true;
 }
 
+bool area_resize_is_general(cv::Size src, int width, int height) {
+  // As cv::resize decides (OpenCV 4.6, imgproc/src/resize.cpp): INTER_AREA, both scales >= 1, not is_area_fast.
+  if (width <= 0 || height <= 0 || src.width <= 0 || src.height <= 0) return false;
+  const double scale_x = 1. / (static_cast<double>(width) / src.width);
+  const double scale_y = 1. / (static_cast<double>(height) / src.height);
+  const int iscale_x = cv::saturate_cast<int>(scale_x), iscale_y = cv::saturate_cast<int>(scale_y);
+  const bool is_area_fast = std::abs(scale_x - iscale_x) < DBL_EPSILON && std::abs(scale_y - iscale_y) < DBL_EPSILON;
+  return scale_x >= 1 && scale_y >= 1 && !is_area_fast;
+}
+
 }  // namespace stages
 
 namespace {

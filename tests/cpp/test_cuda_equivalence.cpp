@@ -685,6 +685,31 @@ TEST(CudaKernels, AreaResizeMatchesOpenCv) {
   }
 }
 
+// The general area path on the device (the grid's region around the face, any size): the kernel
+// against cv::resize of the zero-padded region (stages::grid_area_resize), regions inside the
+// frame, across its edges and beyond; the host reference test checks the same code on many more.
+TEST(CudaKernels, GeneralAreaResizeMatchesOpenCv) {
+  SKIP_WITHOUT_GPU();
+  std::mt19937 rng(5);
+  int regions = 0;
+  for (int round = 0; round < 40; ++round) {
+    const cv::Size frame(std::uniform_int_distribution<int>(64, 1280)(rng), std::uniform_int_distribution<int>(48, 720)(rng));
+    cv::Mat img(frame, CV_8U);
+    cv::randu(img, 0, 256);
+    if (round % 2) cv::threshold(img, img, 200, 255, cv::THRESH_BINARY);
+    const int side = std::uniform_int_distribution<int>(12, 240)(rng);
+    const cv::Rect face(std::uniform_int_distribution<int>(-side, frame.width)(rng),
+                        std::uniform_int_distribution<int>(-side, frame.height)(rng), side, side);
+    const cv::Rect region = stages::grid_region(face);
+    if (!stages::area_resize_is_general(region.size(), 40, 30)) continue;
+    ++regions;
+    const cv::Mat want = stages::grid_area_resize(img, face, 40, 30);
+    const cv::Mat got = cuda_kernels::general_area_resize(img, region, 40, 30);
+    EXPECT_EQ(cv::countNonZero(got != want), 0) << "frame " << frame << " region " << region;
+  }
+  EXPECT_GT(regions, 25);
+}
+
 TEST(CudaEquivalence, RealClipsEveryPreset) {
   SKIP_WITHOUT_GPU();
   std::vector<fs::path> files = generated_files("real_");

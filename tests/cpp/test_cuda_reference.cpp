@@ -233,6 +233,57 @@ TEST(CudaReference, AreaBlockMeanMatchesOpenCv) {
   }
 }
 
+// The general area path (non-integer downscale) that the CUDA backend runs on the device for the
+// grid's region around the face: general_area_pixel against stages::grid_area_resize (cv::resize on
+// the zero-padded region) for random regions, inside the frame, across its edges and beyond it,
+// on binary masks and random images; and against cv::resize on whole images of many sizes.
+TEST(CudaReference, GeneralAreaResizeMatchesOpenCv) {
+  std::mt19937 rng(11);
+  int regions = 0;
+  for (int round = 0; round < 300; ++round) {
+    const cv::Size frame(std::uniform_int_distribution<int>(40, 700)(rng), std::uniform_int_distribution<int>(30, 500)(rng));
+    cv::Mat img(frame, CV_8U);
+    if (round % 3 == 0) cv::randu(img, 0, 256);
+    else img = random_mask(frame, round % 3 == 1 ? 0.5 : 0.05, round);
+    const int side = std::uniform_int_distribution<int>(12, 200)(rng);
+    const cv::Rect face(std::uniform_int_distribution<int>(-side, frame.width)(rng),
+                        std::uniform_int_distribution<int>(-side, frame.height)(rng), side, side);
+    const cv::Rect region = stages::grid_region(face);
+    const int w = 40, h = 30;
+    if (!stages::area_resize_is_general(region.size(), w, h)) continue;
+    ++regions;
+    const cv::Mat want = stages::grid_area_resize(img, face, w, h);
+    const double sx = px::area_scale(region.width, w), sy = px::area_scale(region.height, h);
+    cv::Mat got(h, w, CV_8U);
+    for (int dy = 0; dy < h; ++dy)
+      for (int dx = 0; dx < w; ++dx)
+        got.at<uchar>(dy, dx) = px::general_area_pixel(img.data, img.step, img.cols, img.rows, region.x, region.y,
+                                                       region.width, region.height, sx, sy, dx, dy);
+    ASSERT_EQ(cv::countNonZero(want != got), 0) << "frame " << frame << " region " << region << " round " << round;
+  }
+  EXPECT_GT(regions, 200);
+  int whole = 0;
+  for (int width = 41; width < 700; width += 37)
+    for (int height = 31; height < 500; height += 29) {
+      if (!stages::area_resize_is_general({width, height}, 40, 30)) continue;
+      ++whole;
+      cv::Mat img(height, width, CV_8U);
+      cv::randu(img, 0, 256);
+      cv::Mat want;
+      cv::resize(img, want, {40, 30}, 0, 0, cv::INTER_AREA);
+      const double sx = px::area_scale(width, 40), sy = px::area_scale(height, 30);
+      cv::Mat got(30, 40, CV_8U);
+      for (int dy = 0; dy < 30; ++dy)
+        for (int dx = 0; dx < 40; ++dx)
+          got.at<uchar>(dy, dx) = px::general_area_pixel(img.data, img.step, width, height, 0, 0, width, height, sx, sy, dx, dy);
+      ASSERT_EQ(cv::countNonZero(want != got), 0) << width << "x" << height;
+    }
+  EXPECT_GT(whole, 100);
+  EXPECT_FALSE(stages::area_resize_is_general({640, 480}, 40, 30));  // 16x16: the block mean
+  EXPECT_FALSE(stages::area_resize_is_general({30, 20}, 40, 30));    // an upscale: another path
+  EXPECT_TRUE(stages::area_resize_is_general({641, 480}, 40, 30));
+}
+
 // The same for every block the kernel is given, bx and by 1..32 (all but 2x2, which OpenCV rounds
 // in SIMD code as (sum + 2) >> 2 and the backend resizes on the host), a few bigger ones and other
 // output sizes; random images, binary ones, and ones whose block sums land on or next to the

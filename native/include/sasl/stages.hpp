@@ -53,5 +53,9 @@ cv::Mat feature_image(cv::Mat& cleaned, const cv::Rect& face_used, cv::Point shi
 // saturate_cast<uchar>(sum * (1.f / area)); false for non-integer ratios and for 2x2, where
 // OpenCV's SIMD code rounds differently.
 bool area_resize_is_block_mean(cv::Size src, int width, int height, int& block_x, int& block_y);
+// True when cv::resize(INTER_AREA) from src to width x height takes OpenCV's general area path
+// (resizeArea_: a downscale along both axes whose ratios are not both integers); the CUDA backend
+// computes that path on the device (cuda/pixel_ops.hpp, general_area_pixel).
+bool area_resize_is_general(cv::Size src, int width, int height);
 
 }  // namespace sasl::stages
