@@ -12,6 +12,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "input_file.hpp"
 #include "sasl/analysis.hpp"
 #include "sasl/error.hpp"
 #include "sasl/grid.hpp"
@@ -169,6 +170,7 @@ FeatureFile parse_features(std::istream& in, const std::string& path) {
 }  // namespace
 
 FeatureFile read_features_file(const std::string& path) {
+  check_input_file(path, "features");
   std::ifstream in(path, std::ios::binary);
   if (!in) throw Error("cannot read features '" + path + "': file not found or unreadable");
   return parse_features(in, path);
@@ -279,6 +281,7 @@ std::vector<FrameLabel> parse_labels(std::istream& in, const std::string& path, 
 }  // namespace
 
 std::vector<FrameLabel> read_labels_csv(const std::string& path, int cell_count) {
+  check_input_file(path, "labels", std::uintmax_t(1) << 30);
   std::ifstream in(path);
   if (!in) throw Error("cannot read labels '" + path + "': file not found or unreadable");
   return parse_labels(in, path, cell_count);

@@ -19,6 +19,7 @@
 #include <string_view>
 
 #include "batched_svm.hpp"
+#include "input_file.hpp"
 #include "sasl/error.hpp"
 #include "svm_handle.hpp"
 
@@ -328,6 +329,7 @@ void write_file_atomically(const std::string& path, std::string_view data) {
 std::string read_whole_file(const std::string& path) {
   std::error_code ec;
   if (std::filesystem::is_directory(path, ec)) throw Error("model file '" + path + "' is a folder");
+  if (std::filesystem::exists(path, ec)) check_input_file(path, "model file", std::uintmax_t(4) << 30);
   std::FILE* f = std::fopen(path.c_str(), "rb");
   if (!f) throw Error("cannot open model file '" + path + "': " + std::strerror(errno));
   std::string data;

@@ -43,6 +43,10 @@ check(np.array_equal(native["right_cell"], ref["right_cell"]) and np.array_equal
       "bridge and native module disagree on the cells")
 check(s.result.frames == ref["frame_count"] and s.result.video == os.path.basename(video),
       f"result {s.result.frames} frames of {s.result.video}")
+check(s.result.held == ref["frames_with_held_face"] and s.result.warnings == "",
+      f"result: held {s.result.held} (native {ref['frames_with_held_face']}), warnings {s.result.warnings!r}")
+message = operators.apply_analysis(bpy.context, type("Inputs", (), {"video": video})(), ref)[2]
+check(f"{s.result.faces} faces, {s.result.held} held," in message, f"summary line: {message}")
 print(f"{ref['frame_count']} frames, {n} processed, keys expected at frames {processed[0] + 1}..{processed[-1] + 1}")
 
 frame = animate.avatar_frame(s)

@@ -4,6 +4,7 @@
 // before it (undefined behaviour the sanitizer build aborts on, or an exception other than
 // sasl::Error); the others pin checks that were already right.
 #include <gtest/gtest.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include <climits>
@@ -220,4 +221,32 @@ TEST(UntrustedFiles, CascadePathsThatAreNotRegularFilesAreRefused) {
       }
     }
   }
+}
+
+// A model, labels or features path that is a pipe (nothing ever written to it), a device or a
+// folder is refused at once instead of blocking the read or reading forever.
+TEST(UntrustedFiles, InputPathsThatAreNotRegularFilesAreRefused) {
+  const std::filesystem::path dir = std::filesystem::temp_directory_path() / ("sasl_fifo_" + std::to_string(getpid()));
+  std::filesystem::create_directories(dir);
+  const std::string fifo = (dir / "pipe").string();
+  ASSERT_EQ(::mkfifo(fifo.c_str(), 0600), 0);
+  const std::vector<std::pair<std::string, std::function<void(const std::string&)>>> readers = {
+      {"model", [](const std::string& p) { (void)sasl::WristModel::load(p); }},
+      {"labels", [](const std::string& p) { (void)sasl::read_labels_csv(p); }},
+      {"features", [](const std::string& p) { (void)sasl::read_features_file(p); }},
+  };
+  for (const auto& [what, read] : readers) {
+    for (const std::string& path : {fifo, std::string("/dev/zero"), dir.string()}) {
+      try {
+        read(path);
+        ADD_FAILURE() << what << ": " << path << " was accepted";
+      } catch (const sasl::Error& e) {
+        const std::string message = e.what();
+        EXPECT_NE(message.find(path), std::string::npos) << message;
+        EXPECT_TRUE(message.find("not a regular file") != std::string::npos || message.find("folder") != std::string::npos)
+            << what << ": " << message;
+      }
+    }
+  }
+  std::filesystem::remove_all(dir);
 }

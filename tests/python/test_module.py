@@ -32,6 +32,9 @@ def test_analyse_returns_numpy_arrays_with_progress(core):
     assert np.all(r["right_cell"][~processed] == 0)
     assert np.allclose(r["right_prob"][processed].sum(axis=1), 1, atol=1e-3)
     assert calls[-1][0] == n and len(calls) == n
+    # Nothing had to change to carry on (warnings name what a backend changed, e.g. out of device memory).
+    assert r["warnings"] == []
+    assert r["frames_with_held_face"] == int(r["face_held"].sum())
 
 
 def test_cancel_from_progress_callback(core):
