@@ -7,12 +7,12 @@
 #
 # 1. `sasl info` (backends, devices);
 # 2. the GoogleTest CUDA tests (CudaBackend, CudaKernels, CudaReference, CudaEquivalence,
-#    Backends, CudaClassifier), whose [cuda-vs-cpu] lines are the per clip / preset / mode summary
+#    Backends, CudaClassifier, CudaOutOfMemory), whose [cuda-vs-cpu] lines are the per clip / preset / mode summary
 #    and [cuda-classifier] lines the GPU SVM's share of the CPU's cells;
 # 3. `sasl extract` with --backend cpu and --backend cuda on the real clips (.y4m), every preset,
 #    and cmp of the two .saslfeat files (they must be byte-identical; where they are not, the first
 #    differing per-frame lines are shown); this runs whatever step 2 gave;
-# 4. with --sanitize: compute-sanitizer memcheck, racecheck and initcheck on the kernel tests and
+# 4. with --sanitize (or --sanitize-only: this step alone): compute-sanitizer memcheck, racecheck and initcheck on the kernel tests and
 #    a short end-to-end test (a few minutes);
 # with --gpu-faces, also CudaEquivalence.GpuFaceDetector: the whole pipeline with the GPU cascade
 # (cuda/face_detect.cu, CudaOptions::gpu_faces) against the CPU.
@@ -24,10 +24,12 @@ cd "$(dirname "$0")/.."
 export SASL_SOURCE_DIR=$PWD
 build=build
 sanitize=0
+only_sanitize=0
 gpu_faces=0
 for a in "$@"; do
   case "$a" in
     --sanitize) sanitize=1 ;;
+    --sanitize-only) sanitize=1; only_sanitize=1 ;;
     --gpu-faces) gpu_faces=1 ;;
     *) build=$a ;;
   esac
@@ -43,11 +45,12 @@ cascade=()
 echo "== sasl info"
 "$bin/sasl" info || status=1
 
+if [ "$only_sanitize" = 0 ]; then
 echo "== GoogleTest (log: $logs/gtest.log)"
-filter='CudaBackend.*:CudaKernels.*:CudaReference.*:CudaEquivalence.*:Backends.*:Classifier.*:CudaClassifier.*'
+filter='CudaBackend.*:CudaKernels.*:CudaReference.*:CudaEquivalence.*:Backends.*:Classifier.*:CudaClassifier.*:CudaOutOfMemory.*'
 [ "$gpu_faces" = 1 ] || filter="$filter:-CudaEquivalence.GpuFaceDetector"
 "$bin/sasl_unit_tests" --gtest_filter="$filter" > "$logs/gtest.log" 2>&1 || status=1
-grep -E '^\[(cuda|cuda-vs-cpu|cuda-classifier|mog2 port)\]' "$logs/gtest.log"
+grep -E '^\[(cuda|cuda-vs-cpu|cuda-classifier|cuda-oom|mog2 port)\]' "$logs/gtest.log"
 grep -E '^\[  (PASSED|FAILED|SKIPPED) |Failure' "$logs/gtest.log"
 
 echo "== sasl extract, cpu against cuda"
@@ -83,6 +86,7 @@ else
   done
   rm -rf "$tmp"
 fi
+fi  # only_sanitize
 
 if [ "$sanitize" = 1 ]; then
   sanitizer=${CUDA_HOME:-/usr/local/cuda}/bin/compute-sanitizer
@@ -93,7 +97,7 @@ if [ "$sanitize" = 1 ]; then
     for tool in memcheck racecheck initcheck; do
       echo "== compute-sanitizer --tool $tool (log: $logs/sanitizer_$tool.log)"
       "$sanitizer" --tool $tool --error-exitcode 97 "$bin/sasl_unit_tests" \
-          --gtest_filter='CudaKernels.MorphologyMatchesOpenCv:CudaKernels.AreaResizeMatchesOpenCv:CudaEquivalence.ParameterVariants' \
+          --gtest_filter='CudaKernels.MorphologyMatchesOpenCv:CudaKernels.AreaResizeMatchesOpenCv:CudaKernels.GeneralAreaResizeMatchesOpenCv:CudaEquivalence.ParameterVariants' \
           > "$logs/sanitizer_$tool.log" 2>&1 || status=1
       tail -n 3 "$logs/sanitizer_$tool.log"
     done
