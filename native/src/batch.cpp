@@ -56,11 +56,18 @@ std::vector<std::string> batch_workers(const std::string& devices, int per_devic
   return names;
 }
 
-void analyse_batch(const std::vector<std::string>& videos, const ExtractionParams& params, const WristModel* model,
-                   const std::vector<std::string>& workers, const AnalysisOptions& options,
+void analyse_batch(const std::vector<std::string>& videos, const ExtractionParams& batch_params,
+                   const WristModel* model, const std::vector<std::string>& workers, const AnalysisOptions& options,
                    const std::function<bool(BatchVideoResult&)>& done) {
   if (workers.empty()) throw Error("a batch needs at least one worker");
   if (videos.empty()) return;
+  // Each worker's own threads (the CPU backend's frames in parallel, the CUDA backend's host face
+  // search) share the host's cores rather than each taking all of them; results do not depend on it.
+  ExtractionParams params = batch_params;
+  if (params.threads == 0 && workers.size() > 1) {
+    const int cores = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+    params.threads = std::max(1, cores / static_cast<int>(workers.size()));
+  }
   std::mutex mutex;
   std::condition_variable finished;  // a video finished (or a worker stopped)
   std::map<int, BatchVideoResult> ready;
