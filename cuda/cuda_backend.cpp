@@ -440,8 +440,11 @@ class CudaStages final : public pipeline::FrameStages {
       if (slots_.empty())
         throw Error("backend 'cuda': out of device memory for one " + std::to_string(size_.width) + "x" +
                     std::to_string(size_.height) + " frame (" + e.what() + "); use --backend cpu");
+      const size_t failed_at = slots_.size() + 1;
+      // One slot less than fitted leaves headroom for what the new slots still need (their graphs).
+      if (slots_.size() > 1 && !slots_.back()->pending) slots_.pop_back();
       warnings_.push_back("CUDA device " + std::to_string(o_.device) + " ran out of memory with " +
-                          std::to_string(slots_.size() + 1) + " frames in flight: carried on with " +
+                          std::to_string(failed_at) + " frames in flight: carried on with " +
                           std::to_string(slots_.size()) + " (the results do not depend on it)");
       capacity_ = static_cast<int>(slots_.size());
     }
