@@ -26,20 +26,20 @@ date -u
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader
 echo "host: $(nproc) cores, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ //'), load $(cut -d' ' -f1 /proc/loadavg)"
 
-step 200 cuda_tests env OUT="$out/cuda" bash tools/run_cuda_tests.sh "$build" --gpu-faces
+step 180 cuda_tests env OUT="$out/cuda" bash tools/run_cuda_tests.sh "$build" --gpu-faces
 grep -E '^\[(cuda-oom|cuda-classifier)\]|^\[  (PASSED|FAILED|SKIPPED) |Failure|identical|DIFFER|^== done' "$out/cuda_tests.txt" | head -40
 grep -E '^\[cuda-vs-cpu\]' "$out/cuda_tests.txt" | head -40
 
-step 120 bench env OUT="$out/bench" bash tools/gpu_bench.sh "$build"
+step 100 bench env OUT="$out/bench" bash tools/gpu_bench.sh "$build"
 sed -n '/=== real_sgbfss/,$p' "$out/bench.txt" | grep -vE '^\s*$' | head -150
 
-step 70 batch_bench bash tools/gpu_batch_bench.sh "$build" 4
+step 60 batch_bench bash tools/gpu_batch_bench.sh "$build" 4
 tail -12 "$out/batch_bench.txt"
 
 if command -v nsys > /dev/null; then
   clip=/tmp/sasl_profile_clip.y4m
   gunzip -c "$data/real_sgbfss_signer_640x480.y4m.gz" > "$clip"
-  step 60 nsys nsys profile --stats=true -o "$out/profile" --force-overwrite true \
+  step 45 nsys nsys profile --stats=true -o "$out/profile" --force-overwrite true \
       "$build/bin/sasl" bench "$clip" --model models/default.saslmodel --preset default --backend cuda --preload \
       --repeat 1 --no-baselines --set "cascade=$data/haarcascade_frontalface_alt2.xml"
   grep -A14 -E 'cuda_gpu_kern_sum|cuda_api_sum' "$out/nsys.txt" | head -40
@@ -47,5 +47,5 @@ else
   echo "=== nsys not on this machine: no profile"
 fi
 
-step 130 sanitizer env OUT="$out/sanitize" bash tools/run_cuda_tests.sh "$build" --sanitize-only
+step 110 sanitizer env OUT="$out/sanitize" bash tools/run_cuda_tests.sh "$build" --sanitize-only
 grep -E '^== compute|ERROR SUMMARY|^== done' "$out/sanitizer.txt"
