@@ -10,6 +10,33 @@
 
 namespace sasl {
 
+namespace {
+
+// Whether sampled frames have colour: the share of pixels (every 4th of every 4th row) whose
+// channels differ by more than a little (compression leaves a few levels on grey content).
+class ColourSample {
+ public:
+  void add(const cv::Mat& bgr) {
+    if (bgr.type() != CV_8UC3) return;
+    for (int y = 0; y < bgr.rows; y += 4) {
+      const uint8_t* row = bgr.ptr<uint8_t>(y);
+      for (int x = 0; x < bgr.cols; x += 4) {
+        const uint8_t* p = row + 3 * x;
+        const int hi = std::max({p[0], p[1], p[2]}), lo = std::min({p[0], p[1], p[2]});
+        coloured_ += hi - lo > 8;
+        ++sampled_;
+      }
+    }
+  }
+  // No colour to speak of: fewer than 1 in 1000 sampled pixels.
+  bool grey() const { return sampled_ > 0 && coloured_ * 1000 < sampled_; }
+
+ private:
+  long long sampled_ = 0, coloured_ = 0;
+};
+
+}  // namespace
+
 int AnalysisResult::faces_found() const {
   int n = 0;
   for (const auto& f : frames) n += f.features.face_found;
@@ -137,6 +164,10 @@ AnalysisResult analyse_video(const std::string& path, const ExtractionParams& pa
     }
   };
 
+  // Grey-scale footage (luma only, or colour formats holding grey): skin detection works from the
+  // nose's hue, so it finds nothing and the cells mean nothing. Every 15th frame is sampled.
+  ColourSample colour;
+
   std::vector<cv::Mat> frames;
   std::unique_ptr<Batch> pending;  // extracted, being classified beside the next extraction
   for (int index = 0;;) {
@@ -150,6 +181,8 @@ AnalysisResult analyse_video(const std::string& path, const ExtractionParams& pa
       frames.push_back(std::move(frame));
     }
     if (frames.empty()) break;
+    for (size_t i = 0; i < frames.size(); ++i)
+      if ((index + static_cast<int>(i)) % 15 == 0) colour.add(frames[i]);
     index += static_cast<int>(frames.size());
     b.stages.assign(frames.size(), StageImages{});
     b.wanted.assign(frames.size(), nullptr);
@@ -181,6 +214,9 @@ AnalysisResult analyse_video(const std::string& path, const ExtractionParams& pa
   if (timing) timing->loop_seconds = (steady_now_ns() - loop_start) * 1e-9;
   if (result.frames.empty()) throw Error("video '" + path + "' has no frames");
   result.warnings = extractor->warnings();
+  if (colour.grey())
+    result.warnings.push_back("the video has no colour (grey-scale): skin detection works from the nose's hue, so it "
+                              "finds no skin and the predicted cells mean nothing");
   if (classifier)
     for (std::string& w : classifier->warnings()) result.warnings.push_back(std::move(w));
   result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();

@@ -428,17 +428,20 @@ def test_unusual_video_gives_a_defined_result(quick, sasl_bin, core, media, tmp_
     assert f"{frames} frames {size} @ {fps:.2f} fps" in r.stdout, r.stdout
     rows = check_predictions(out, frames)
     faces = summary_number(r.stdout, "faces found")
-    assert all(ln.startswith("note: ") for ln in r.stderr.splitlines()), r.stderr
+    grey = name.startswith("grey")
+    assert all(ln.startswith("note: ") or (grey and ln.startswith("warning: ")) for ln in r.stderr.splitlines()), r.stderr
     if name.startswith("tiny"):  # far below the smallest face the detector looks for
         assert faces == 0 and "no face found in any of the 20 frames" in r.stderr
     else:
         assert faces == frames
     if frames == 1:  # nothing moved yet: one row, not processed
         assert rows[0]["processed"] == "0"
-    if name.startswith("grey"):  # no hue, so no skin: processed frames have empty cleaned images
+    if grey:  # no hue, so no skin: processed frames have empty cleaned images, and a warning says so
         assert "non-empty cleaned image 0/" in r.stdout
+        assert f"warning: {video}: the video has no colour (grey-scale)" in r.stderr, r.stderr
     w, h = map(int, size.split("x"))
     res = core.analyse(str(video))
+    assert any("grey-scale" in w for w in res["warnings"]) == grey, res["warnings"]
     assert res["frame_count"] == frames and (res["width"], res["height"]) == (w, h)
     assert res["fps"] == pytest.approx(fps, rel=1e-3)
 
