@@ -228,6 +228,7 @@ std::vector<FrameLabel> parse_labels(std::istream& in, const std::string& path, 
   if (!col.count("frame") || (!pixels && !cells))
     throw Error("labels '" + path + "' line 1: need columns frame,right_x,right_y,left_x,left_y or frame,right_cell,left_cell");
   std::vector<FrameLabel> labels;
+  std::map<int, int> line_of_frame;  // a frame labelled twice is an error, not "the last one wins"
   for (int line_no = 2; std::getline(in, line); ++line_no) {
     if (line.empty() || line == "\r") continue;
     const auto cellsv = split_csv(line);
@@ -272,6 +273,10 @@ std::vector<FrameLabel> parse_labels(std::istream& in, const std::string& path, 
     } else {
       continue;  // frame without a label
     }
+    const auto [earlier, first_time] = line_of_frame.emplace(l.frame, line_no);
+    if (!first_time)
+      throw where("frame " + std::to_string(l.frame) + " is labelled again (first on line " +
+                  std::to_string(earlier->second) + ")");
     labels.push_back(l);
   }
   if (labels.empty()) throw Error("labels '" + path + "' has no labelled frames");

@@ -250,3 +250,16 @@ TEST(UntrustedFiles, InputPathsThatAreNotRegularFilesAreRefused) {
   }
   std::filesystem::remove_all(dir);
 }
+
+// A frame labelled twice is refused with both lines named (it would otherwise be "the last one wins",
+// silently); a frame listed once without a label and once with one is fine.
+TEST(UntrustedFiles, AFrameLabelledTwiceIsRefused) {
+  try {
+    labels_from("frame,right_cell,left_cell\n0,5,6\n1,7,8\n0,9,10\n");
+    ADD_FAILURE() << "a frame labelled twice was accepted";
+  } catch (const sasl::Error& e) {
+    EXPECT_NE(std::string(e.what()).find("line 4: frame 0 is labelled again (first on line 2)"), std::string::npos)
+        << e.what();
+  }
+  EXPECT_EQ(labels_from("frame,right_cell,left_cell\n0,,\n0,5,6\n").size(), 1u);
+}
