@@ -122,7 +122,10 @@ class Stream {
     if (s_) quietly([&] { SASL_CUDA_CHECK(cudaStreamDestroy(s_)); });
   }
   void create() {
-    if (!s_) SASL_CUDA_CHECK(cudaStreamCreateWithFlags(&s_, cudaStreamNonBlocking));
+    if (s_) return;
+    cudaStream_t s = nullptr;  // kept only once made: a failed call leaves no handle to destroy later
+    SASL_CUDA_CHECK(cudaStreamCreateWithFlags(&s, cudaStreamNonBlocking));
+    s_ = s;
   }
   cudaStream_t get() const { return s_; }
   void sync() const {
@@ -142,7 +145,10 @@ class Event {
     if (e_) quietly([&] { SASL_CUDA_CHECK(cudaEventDestroy(e_)); });
   }
   void create() {
-    if (!e_) SASL_CUDA_CHECK(cudaEventCreateWithFlags(&e_, cudaEventDisableTiming));
+    if (e_) return;
+    cudaEvent_t e = nullptr;
+    SASL_CUDA_CHECK(cudaEventCreateWithFlags(&e, cudaEventDisableTiming));
+    e_ = e;
   }
   cudaEvent_t get() const { return e_; }
 
@@ -662,6 +668,9 @@ class CudaBackend final : public Backend {
     return std::make_unique<pipeline::PipelineExtractor>(params, face_detector(params),
                                                          std::make_unique<CudaStages>(params, o_));
   }
+  // The classifier works on a thread of its own while the next batch is extracted: the GPU SVM on
+  // its own stream (the frames' streams do not wait for it), or the host's batched SVM.
+  bool classify_beside_extraction() const override { return true; }
   // Both wrist SVMs on the GPU (svm_gpu.hpp), where this build has them.
   std::unique_ptr<Classifier> make_classifier(const WristModel& model) const override {
 #ifdef SASL_CUDA_GPU_SVM

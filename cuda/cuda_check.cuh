@@ -21,10 +21,11 @@ class OutOfMemory : public ::sasl::Error {
       std::string sasl_cuda_msg_ = std::string("CUDA error at ") + __FILE__ + ":" +            \
                                    std::to_string(__LINE__) + ": " #call ": " +                \
                                    cudaGetErrorString(sasl_cuda_err_);                         \
-      if (sasl_cuda_err_ == cudaErrorMemoryAllocation) {                                       \
-        cudaGetLastError(); /* not sticky: clear it so the next call starts clean */           \
+      /* Reported here, so cleared (where it is not sticky): a later cudaGetLastError() after a  \
+         kernel launch must not find this one, e.g. from a failed cleanup that was dropped. */  \
+      cudaGetLastError();                                                                      \
+      if (sasl_cuda_err_ == cudaErrorMemoryAllocation)                                         \
         throw ::sasl::cuda::OutOfMemory(sasl_cuda_msg_);                                       \
-      }                                                                                        \
       throw ::sasl::Error(sasl_cuda_msg_);                                                     \
     }                                                                                          \
   } while (0)

@@ -29,6 +29,16 @@ class GpuClassifier final : public Classifier {
         right_(checked_svm(model.right()), model.feature_size()),
         left_(checked_svm(model.left()), model.feature_size()) {}
 
+  ~GpuClassifier() override {
+    if (stream_) {
+      cudaSetDevice(device_);
+      cudaStreamSynchronize(stream_);
+      cudaStreamDestroy(stream_);  // no throwing from a destructor
+    }
+  }
+  GpuClassifier(const GpuClassifier&) = delete;
+  GpuClassifier& operator=(const GpuClassifier&) = delete;
+
   std::string name() const override { return "GPU SVM (CUDA device " + std::to_string(device_) + ")"; }
   std::vector<std::string> warnings() const override {
     std::vector<std::string> all;
@@ -42,6 +52,15 @@ class GpuClassifier final : public Classifier {
     std::vector<WristPrediction> out(static_cast<size_t>(n));
     if (n == 0) return out;
     SASL_CUDA_CHECK(cudaSetDevice(device_));
+    if (!stream_) {
+      // A stream of its own: the classifier runs on a thread beside the extraction
+      // (classify_beside_extraction), and its work must neither wait for nor hold up the frames'.
+      cudaStream_t s = nullptr;  // kept only once made
+      SASL_CUDA_CHECK(cudaStreamCreateWithFlags(&s, cudaStreamNonBlocking));
+      stream_ = s;
+      right_.set_stream(stream_);
+      left_.set_stream(stream_);
+    }
     wrist(right_, features, n, with_probabilities, out, true);
     wrist(left_, features, n, with_probabilities, out, false);
     return out;
@@ -65,6 +84,7 @@ class GpuClassifier final : public Classifier {
 
   int device_, dim_, cell_count_;
   GpuSvm right_, left_;
+  cudaStream_t stream_ = nullptr;
 };
 
 }  // namespace

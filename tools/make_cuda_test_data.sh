@@ -39,5 +39,8 @@ done
 for photo in /usr/lib/python3/dist-packages/skimage/data/astronaut.png /usr/share/skimage/data/astronaut.png; do
   if [ -f "$photo" ]; then cp "$photo" "$out/astronaut.png"; break; fi
 done
+# The same photograph as binary PPM: the GPU machine's stand-in imgcodecs reads only that.
+[ -f "$out/astronaut.png" ] && $py -c 'import cv2, sys; cv2.imwrite(sys.argv[2], cv2.imread(sys.argv[1]))' \
+    "$out/astronaut.png" "$out/astronaut.ppm"
 ls -l "$out"
 du -sh "$out"

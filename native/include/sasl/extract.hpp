@@ -70,8 +70,8 @@ class Backend {
   // batched SVM on the host (make_cpu_classifier); the CUDA backend evaluates both SVMs on the GPU.
   virtual std::unique_ptr<Classifier> make_classifier(const WristModel& model) const;
   // Whether analyse_video may classify one batch of frames on a thread of its own while the next
-  // batch is extracted. The CPU backend's classifier and extraction share the cores and gain from
-  // it; the CUDA backend keeps its device work on one thread.
+  // batch is extracted (both backends: the CPU one's classifier and extraction share the cores, the
+  // CUDA one's GPU SVM has a stream of its own).
   virtual bool classify_beside_extraction() const { return false; }
 };
 
