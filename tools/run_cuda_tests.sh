@@ -12,7 +12,8 @@
 # 3. `sasl extract` with --backend cpu and --backend cuda on the real clips (.y4m), every preset,
 #    and cmp of the two .saslfeat files (they must be byte-identical; where they are not, the first
 #    differing per-frame lines are shown); this runs whatever step 2 gave;
-# 4. with --sanitize (or --sanitize-only: this step alone): compute-sanitizer memcheck, racecheck and initcheck on the kernel tests and
+# 4. with --sanitize (or --sanitize-only: this step alone; --sanitize-all: over the whole CUDA suite
+#    but the out-of-memory tests, much longer): compute-sanitizer memcheck, racecheck and initcheck on the kernel tests and
 #    a short end-to-end test (a few minutes);
 # with --gpu-faces, also CudaEquivalence.GpuFaceDetector: the whole pipeline with the GPU cascade
 # (cuda/face_detect.cu, CudaOptions::gpu_faces) against the CPU.
@@ -25,11 +26,13 @@ export SASL_SOURCE_DIR=$PWD
 build=build
 sanitize=0
 only_sanitize=0
+sanitize_all=0
 gpu_faces=0
 for a in "$@"; do
   case "$a" in
     --sanitize) sanitize=1 ;;
     --sanitize-only) sanitize=1; only_sanitize=1 ;;
+    --sanitize-all) sanitize=1; sanitize_all=1 ;;
     --gpu-faces) gpu_faces=1 ;;
     *) build=$a ;;
   esac
@@ -94,10 +97,12 @@ if [ "$sanitize" = 1 ]; then
   if [ -z "$sanitizer" ]; then
     echo "== compute-sanitizer not found: skipped"
   else
+    sanitized='CudaKernels.MorphologyMatchesOpenCv:CudaKernels.AreaResizeMatchesOpenCv:CudaKernels.GeneralAreaResizeMatchesOpenCv:CudaEquivalence.ParameterVariants'
+    # --sanitize-all: every CUDA test but the out-of-memory ones (they fill the device the tool needs too).
+    [ "$sanitize_all" = 1 ] && sanitized='CudaBackend.*:CudaKernels.*:CudaEquivalence.*:CudaClassifier.*:CudaSvmGpu.*:BatchCuda.*'
     for tool in memcheck racecheck initcheck; do
       echo "== compute-sanitizer --tool $tool (log: $logs/sanitizer_$tool.log)"
-      "$sanitizer" --tool $tool --error-exitcode 97 "$bin/sasl_unit_tests" \
-          --gtest_filter='CudaKernels.MorphologyMatchesOpenCv:CudaKernels.AreaResizeMatchesOpenCv:CudaKernels.GeneralAreaResizeMatchesOpenCv:CudaEquivalence.ParameterVariants' \
+      "$sanitizer" --tool $tool --error-exitcode 97 "$bin/sasl_unit_tests" --gtest_filter="$sanitized" \
           > "$logs/sanitizer_$tool.log" 2>&1 || status=1
       tail -n 3 "$logs/sanitizer_$tool.log"
     done
