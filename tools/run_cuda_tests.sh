@@ -50,7 +50,7 @@ echo "== sasl info"
 
 if [ "$only_sanitize" = 0 ]; then
 echo "== GoogleTest (log: $logs/gtest.log)"
-filter='CudaBackend.*:CudaKernels.*:CudaReference.*:CudaEquivalence.*:Backends.*:Classifier.*:CudaClassifier.*:CudaOutOfMemory.*'
+filter='CudaBackend.*:CudaKernels.*:CudaReference.*:CudaEquivalence.*:Backends.*:Classifier.*:CudaClassifier.*:CudaOutOfMemory.*:CudaSvmGpu.*:CudaFaceGpu.*:BatchCuda.*'
 [ "$gpu_faces" = 1 ] || filter="$filter:-CudaEquivalence.GpuFaceDetector"
 "$bin/sasl_unit_tests" --gtest_filter="$filter" > "$logs/gtest.log" 2>&1 || status=1
 grep -E '^\[(cuda|cuda-vs-cpu|cuda-classifier|cuda-oom|mog2 port)\]' "$logs/gtest.log"
@@ -99,7 +99,7 @@ if [ "$sanitize" = 1 ]; then
   else
     sanitized='CudaKernels.MorphologyMatchesOpenCv:CudaKernels.AreaResizeMatchesOpenCv:CudaKernels.GeneralAreaResizeMatchesOpenCv:CudaEquivalence.ParameterVariants'
     # --sanitize-all: every CUDA test but the out-of-memory ones (they fill the device the tool needs too).
-    [ "$sanitize_all" = 1 ] && sanitized='CudaBackend.*:CudaKernels.*:CudaEquivalence.*:CudaClassifier.*:CudaSvmGpu.*:BatchCuda.*'
+    [ "$sanitize_all" = 1 ] && sanitized='CudaBackend.*:CudaKernels.*:CudaEquivalence.*:CudaClassifier.*:CudaSvmGpu.*:CudaFaceGpu.*:BatchCuda.*'
     for tool in memcheck racecheck initcheck; do
       echo "== compute-sanitizer --tool $tool (log: $logs/sanitizer_$tool.log)"
       "$sanitizer" --tool $tool --error-exitcode 97 "$bin/sasl_unit_tests" --gtest_filter="$sanitized" \
