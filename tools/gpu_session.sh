@@ -5,7 +5,7 @@
 # Steps: the card; the CUDA test suite with the GPU cascade (tools/run_cuda_tests.sh, including the
 # out-of-memory tests); the benchmark table (tools/gpu_bench.sh, real clip); the several-videos
 # scaling (tools/gpu_batch_bench.sh); an Nsight Systems profile of one CUDA run where nsys exists;
-# compute-sanitizer last. Logs and JSON under $OUT (or /tmp/sasl_gpu_session).
+# compute-sanitizer last. Step logs under $OUT (or /tmp/sasl_gpu_session); their folders end up in logs.tgz.
 set -uo pipefail
 cd "$(dirname "$0")/.."
 build=${1:-build}
@@ -49,3 +49,7 @@ fi
 
 step 110 sanitizer env OUT="$out/sanitize" bash tools/run_cuda_tests.sh "$build" --sanitize-only
 grep -E '^== compute|ERROR SUMMARY|^== done' "$out/sanitizer.txt"
+
+# The device tool brings back only a few files: the step folders go back as one archive.
+(cd "$out" && tar -czf logs.tgz --exclude=logs.tgz */ 2>/dev/null && rm -rf -- */) || true
+echo "=== logs: $out/*.txt and $out/logs.tgz"
