@@ -12,8 +12,8 @@
 # 3. `sasl extract` with --backend cpu and --backend cuda on the real clips (.y4m), every preset,
 #    and cmp of the two .saslfeat files (they must be byte-identical; where they are not, the first
 #    differing per-frame lines are shown); this runs whatever step 2 gave;
-# 4. with --sanitize (or --sanitize-only: this step alone; --sanitize-all: over the whole CUDA suite
-#    but the out-of-memory tests, much longer): compute-sanitizer memcheck, racecheck and initcheck on the kernel tests and
+# 4. with --sanitize (or --sanitize-only: this step alone; --sanitize-all: memcheck over the whole
+#    CUDA suite but the out-of-memory tests, much longer): compute-sanitizer memcheck, racecheck and initcheck on the kernel tests and
 #    a short end-to-end test (a few minutes);
 # with --gpu-faces, also CudaEquivalence.GpuFaceDetector: the whole pipeline with the GPU cascade
 # (cuda/face_detect.cu, CudaOptions::gpu_faces) against the CPU.
@@ -97,10 +97,13 @@ if [ "$sanitize" = 1 ]; then
   if [ -z "$sanitizer" ]; then
     echo "== compute-sanitizer not found: skipped"
   else
-    sanitized='CudaKernels.MorphologyMatchesOpenCv:CudaKernels.AreaResizeMatchesOpenCv:CudaKernels.GeneralAreaResizeMatchesOpenCv:CudaEquivalence.ParameterVariants'
-    # --sanitize-all: every CUDA test but the out-of-memory ones (they fill the device the tool needs too).
-    [ "$sanitize_all" = 1 ] && sanitized='CudaBackend.*:CudaKernels.*:CudaEquivalence.*:CudaClassifier.*:CudaSvmGpu.*:CudaFaceGpu.*:BatchCuda.*'
+    subset='CudaKernels.MorphologyMatchesOpenCv:CudaKernels.AreaResizeMatchesOpenCv:CudaKernels.GeneralAreaResizeMatchesOpenCv:CudaEquivalence.ParameterVariants'
+    # --sanitize-all: memcheck over every CUDA test but the out-of-memory ones (they fill the device
+    # the tool needs too); racecheck and initcheck, much slower, stay on the subset.
+    everything='CudaBackend.*:CudaKernels.*:CudaEquivalence.*:CudaClassifier.*:CudaSvmGpu.*:CudaFaceGpu.*:BatchCuda.*'
     for tool in memcheck racecheck initcheck; do
+      sanitized=$subset
+      [ "$sanitize_all" = 1 ] && [ $tool = memcheck ] && sanitized=$everything
       echo "== compute-sanitizer --tool $tool (log: $logs/sanitizer_$tool.log)"
       "$sanitizer" --tool $tool --error-exitcode 97 "$bin/sasl_unit_tests" --gtest_filter="$sanitized" \
           > "$logs/sanitizer_$tool.log" 2>&1 || status=1
