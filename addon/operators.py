@@ -39,11 +39,18 @@ def resolve_model(context, settings):
     return bridge.default_model_path()
 
 
+def chosen_backend(settings, preferences):
+    """The scene's backend; where the scene never chose one, the add-on preferences' default."""
+    if preferences is not None and not settings.is_property_set("backend"):
+        return preferences.backend
+    return settings.backend
+
+
 def resolve_backend(operator, settings):
     """The chosen backend, or CPU with a warning where it cannot run here. The list offers only the
     backends the module reports; a file saved where CUDA worked keeps CUDA's value, which reads as
     '' on a machine without a CUDA device."""
-    backend = settings.backend
+    backend = chosen_backend(settings, prefs(bpy.context))
     if backend in bridge.available_backends():
         return backend
     if operator:

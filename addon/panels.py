@@ -2,6 +2,7 @@
 import bpy
 
 from . import bridge, properties
+from .operators import chosen_backend, prefs
 from .core import preview
 
 GROUPS = [("face", "Face detection"), ("skin", "Skin"), ("motion", "Motion"), ("gate", "Motion gate"),
@@ -35,6 +36,9 @@ class SASL_PT_main(SidebarPanel, bpy.types.Panel):
         row.operator("sasl.reset_params", text="", icon='LOOP_BACK')
         row.operator("sasl.load_model_params", text="", icon='IMPORT')
         col.prop(s, "backend")
+        backend = chosen_backend(s, prefs(context))
+        if backend != s.backend:  # the scene has not chosen one: the preferences' default applies
+            col.label(text=f"Using the preferences' default: {backend.upper()}", icon='PREFERENCES')
         col.separator()
         if s.running:
             col.prop(s, "progress", text="Analysing (Esc cancels)", slider=True)

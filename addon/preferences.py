@@ -14,7 +14,8 @@ class SASL_AddonPreferences(bpy.types.AddonPreferences):
 
     model_path: StringProperty(name="Default model", subtype='FILE_PATH',
                                description="Model used when the panel names none (empty: the bundled default)")
-    backend: EnumProperty(name="Default backend", items=_backend_items)
+    backend: EnumProperty(name="Default backend", items=_backend_items,
+                          description="Backend for scenes that have not chosen one in the panel")
 
     def draw(self, context):
         layout = self.layout

@@ -54,6 +54,23 @@ check(os.path.realpath(model) == os.path.realpath(os.path.join(installed, "data"
 prefs = bpy.context.preferences.addons[PKG].preferences
 check(prefs is not None and hasattr(prefs, "model_path"), "add-on preferences missing")
 
+# The preferences' default backend applies to scenes that never chose one. This machine has no CUDA
+# device, so the module's capability list is widened for this check only (the choice is under test).
+bridge = common.sub(PKG, "bridge")
+real_backends = bridge.available_backends
+bridge.available_backends = lambda: ["cpu", "cuda"]
+try:
+    prefs.backend = 'cuda'
+    fresh = bpy.data.scenes.new("backend_check").sasl
+    check(operators.resolve_backend(None, fresh) == "cuda", "a scene without a choice ignored the preferences' backend")
+    fresh.backend = 'cpu'
+    check(operators.resolve_backend(None, fresh) == "cpu", "the scene's own choice lost to the preferences")
+    prefs.backend = 'cpu'
+finally:
+    bridge.available_backends = real_backends
+    bpy.data.scenes.remove(bpy.data.scenes["backend_check"])
+check(operators.resolve_backend(None, s) == "cpu", "the backend is not CPU on a machine without CUDA")
+
 right, left = common.setup_targets(PKG, scene)
 if os.path.isfile(common.AVATAR_SCRIPT):
     check(os.path.isfile(os.path.join(installed, "avatar_builder.py")), "the zip lacks avatar_builder.py")
