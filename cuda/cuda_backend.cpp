@@ -324,7 +324,6 @@ class CudaStages final : public pipeline::FrameStages {
     r.scale_x = px::area_scale(region.width, p_.feature_width);
     r.scale_y = px::area_scale(region.height, p_.feature_height);
     r.on_device = !block_mean_ && stages::area_resize_is_general(region.size(), p_.feature_width, p_.feature_height);
-    s.resized_on_device = block_mean_ || r.on_device;
 
     set_sides(std::max(plan.fill_side, 1), px::composed_erode_side(plan.erode_side, plan.open_side),
               px::composed_dilate_side(plan.open_side, plan.dilate_side));
@@ -382,7 +381,6 @@ class CudaStages final : public pipeline::FrameStages {
     const void* frame_data = nullptr;
     bool has_motion = false;
     bool processed = false;
-    bool resized_on_device = false;    // its features come back resized (else complete() resizes on the host)
     FrameFeatures* pending = nullptr;  // phase B started, results not read yet
   };
 
@@ -448,7 +446,7 @@ class CudaStages final : public pipeline::FrameStages {
                     std::to_string(size_.height) + " frame (" + e.what() + "); use --backend cpu");
       const size_t failed_at = slots_.size() + 1;
       // One slot less than fitted leaves headroom for what the new slots still need (their graphs).
-      if (slots_.size() > 1 && !slots_.back()->pending) slots_.pop_back();
+      if (slots_.size() > 1) slots_.pop_back();  // (nothing is in flight: callers reset the queue first)
       warnings_.push_back("CUDA device " + std::to_string(o_.device) + " ran out of memory with " +
                           std::to_string(failed_at) + " frames in flight: carried on with " +
                           std::to_string(slots_.size()) + " (the results do not depend on it)");
@@ -614,7 +612,7 @@ class CudaStages final : public pipeline::FrameStages {
     s.pending = nullptr;
     if (s.processed) out.cleaned_pixels = static_cast<int>(*s.h_count_b.get());
     cv::Mat features;
-    if (s.resized_on_device) {
+    if (block_mean_ || s.h_params_b.get()->region.on_device) {  // the features came back resized
       features = cv::Mat(p_.feature_height, p_.feature_width, CV_8U, s.h_features.get()).clone();
     } else {
       // A region OpenCV resizes on another path (an upscale, a 2x2 or integer ratio of the grid's

@@ -252,7 +252,6 @@ void print_summary(const std::string& video, const AnalysisResult& r, const char
               r.faces_found(), r.frames.size(), 100.0 * r.faces_found() / r.frames.size(), r.frames_with_held_face(),
               processed, nonempty, processed, processed ? 100.0 * nonempty / processed : 0.0);
   std::printf("  %.2f s, %.1f frames/s end to end\n", r.seconds, r.frames.size() / std::max(r.seconds, 1e-9));
-  print_warnings(video, r);
 }
 
 int cmd_extract(const Args& a) {
@@ -275,7 +274,7 @@ int cmd_extract(const Args& a) {
     }
   }
   if (!a.has("--quiet")) print_summary(a.positional[0], r, preset_name(p.preset));
-  else print_warnings(a.positional[0], r);
+  print_warnings(a.positional[0], r);
   return 0;
 }
 
@@ -466,9 +465,8 @@ int cmd_predict(const Args& a) {
                    r.frames.size(), a.positional[0].c_str());
     print_summary(a.positional[0], r, preset_name(p.preset));
     std::printf("  wrote %s\n", a.get("--out").c_str());
-  } else {
-    print_warnings(a.positional[0], r);
   }
+  print_warnings(a.positional[0], r);
   return 0;
 }
 

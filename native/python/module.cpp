@@ -63,10 +63,7 @@ py::dict to_python(const AnalysisResult& r, const WristModel* model, bool with_f
   d["seconds"] = r.seconds;
   d["faces"] = faces;
   d["face_found"] = column<bool>(r, [](const FramePrediction& f) { return f.features.face_found; });
-  // Frames without a detected face processed with the last face found (face_reuse_last).
-  d["face_held"] = column<bool>(r, [](const FramePrediction& f) {
-    return !f.features.face_found && f.features.face_used.area() > 0;
-  });
+  d["face_held"] = column<bool>(r, [](const FramePrediction& f) { return f.features.face_held(); });
   d["frames_with_held_face"] = r.frames_with_held_face();
   d["warnings"] = r.warnings;  // what the backend changed to carry on (out of device memory)
   d["processed"] = column<bool>(r, [](const FramePrediction& f) { return f.features.processed; });

@@ -51,7 +51,7 @@ int AnalysisResult::processed() const {
 
 int AnalysisResult::frames_with_held_face() const {
   int n = 0;
-  for (const auto& f : frames) n += !f.features.face_found && f.features.face_used.area() > 0;
+  for (const auto& f : frames) n += f.features.face_held();
   return n;
 }
 

@@ -17,7 +17,7 @@ inline void check_input_file(const std::string& path, const std::string& what, s
   struct stat st {};
   const std::string head = "cannot read " + what + " '" + path + "': ";
   if (::stat(path.c_str(), &st) != 0) throw Error(head + "file not found");
-  if (S_ISDIR(st.st_mode)) throw Error(head + "it is a folder");
+  if (S_ISDIR(st.st_mode)) throw Error(head + "not a regular file (a folder)");
   if (!S_ISREG(st.st_mode)) throw Error(head + "not a regular file (a pipe, socket or device)");
   if (max_bytes && static_cast<std::uintmax_t>(st.st_size) > max_bytes)
     throw Error(head + "larger than " + std::to_string(max_bytes >> 20) + " MiB");

@@ -82,7 +82,7 @@ void write_predictions_csv(const std::string& path, const AnalysisResult& result
       } else {
         out << ",,,";
       }
-      out << ',' << (!f.face_found && f.face_used.area() > 0 ? 1 : 0) << '\n';
+      out << ',' << (f.face_held() ? 1 : 0) << '\n';
     }
     finish(out, path);
   });

@@ -6,9 +6,8 @@
 #include <opencv2/imgproc.hpp>
 #include <opencv2/objdetect.hpp>
 
-#include <sys/stat.h>
-
 #include "face_tracker.hpp"
+#include "input_file.hpp"
 #include "task_pool.hpp"
 #include "sasl/error.hpp"
 #include "sasl/stages.hpp"
@@ -54,10 +53,7 @@ namespace {
 // file of a sane size is opened, so a device or a pipe cannot hang or exhaust the process.
 std::string cascade_path(const ExtractionParams& p) {
   const std::string path = p.cascade.empty() ? std::string(SASL_DEFAULT_CASCADE) : p.cascade;
-  struct stat st {};
-  if (::stat(path.c_str(), &st) != 0) throw Error("cannot load the face cascade '" + path + "': file not found");
-  if (!S_ISREG(st.st_mode)) throw Error("cannot load the face cascade '" + path + "': not a regular file");
-  if (st.st_size > (64 << 20)) throw Error("cannot load the face cascade '" + path + "': larger than 64 MiB");
+  check_input_file(path, "the face cascade", std::uintmax_t(64) << 20);
   return path;
 }
 

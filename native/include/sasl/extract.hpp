@@ -22,6 +22,8 @@ struct FrameFeatures {
   bool processed = false;    // passed the motion gate and had a face to work with
   int cleaned_pixels = 0;    // pixels left after morphology (0 when not processed, stage images or not)
   cv::Mat features;          // feature_height x feature_width CV_8U (0..255); empty when not processed
+  // No face detected, but the last one found was used (face_reuse_last).
+  bool face_held() const { return !face_found && face_used.area() > 0; }
 };
 
 // Intermediate images, filled only when asked for (debug dumps, the Blender preview).
