@@ -456,32 +456,30 @@ class CudaStages final : public pipeline::FrameStages {
   }
 
   void add_slot() {
-    {
-      auto s = std::make_unique<Slot>();  // freed again if an allocation below fails
-      const size_t features = static_cast<size_t>(p_.feature_width) * p_.feature_height;
-      s->bgr.allocate(3 * n_);
-      s->grey.allocate(n_);
-      s->motion.allocate(n_);
-      s->moving_skin.allocate(n_);
-      s->t1.allocate(n_);
-      s->t2.allocate(n_);
-      s->cleaned.allocate(n_);
-      s->features.allocate(features);
-      s->count_a.allocate(1);
-      s->count_b.allocate(1);
-      s->params_a.allocate(1);
-      s->params_b.allocate(1);
-      s->h_bgr.allocate(3 * n_);
-      s->h_grey.allocate(n_);
-      s->h_features.allocate(features);
-      s->h_count_a.allocate(1);
-      s->h_count_b.allocate(1);
-      s->h_params_a.allocate(1);
-      s->h_params_b.allocate(1);
-      s->stream_b.create();
-      s->phase_a_done.create();
-      slots_.push_back(std::move(s));
-    }
+    auto s = std::make_unique<Slot>();  // freed again if an allocation below fails
+    const size_t features = static_cast<size_t>(p_.feature_width) * p_.feature_height;
+    s->bgr.allocate(3 * n_);
+    s->grey.allocate(n_);
+    s->motion.allocate(n_);
+    s->moving_skin.allocate(n_);
+    s->t1.allocate(n_);
+    s->t2.allocate(n_);
+    s->cleaned.allocate(n_);
+    s->features.allocate(features);
+    s->count_a.allocate(1);
+    s->count_b.allocate(1);
+    s->params_a.allocate(1);
+    s->params_b.allocate(1);
+    s->h_bgr.allocate(3 * n_);
+    s->h_grey.allocate(n_);
+    s->h_features.allocate(features);
+    s->h_count_a.allocate(1);
+    s->h_count_b.allocate(1);
+    s->h_params_a.allocate(1);
+    s->h_params_b.allocate(1);
+    s->stream_b.create();
+    s->phase_a_done.create();
+    slots_.push_back(std::move(s));
   }
 
   void sync_all() {
