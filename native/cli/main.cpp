@@ -91,6 +91,8 @@ train options:
   --log2c BEGIN,END,STEP --log2g BEGIN,END,STEP --folds K --threads N
   --every N                      train on every Nth labelled frame of each input (default 1)
   --grid-every N                 grid search on every Nth training frame, final fit on all
+  --mirror                       also train on every frame seen in a mirror, the wrists swapped (a
+                                 signer of the other handedness; needs grid_features)
   --no-probability               skip libsvm's probability model (faster training)
   --info TEXT                    free text stored in the model
   --verbose                      also show libsvm's own output
@@ -119,7 +121,7 @@ struct Args {
 };
 
 const std::vector<std::string> kFlags = {"--preload", "--stream", "--quiet", "--verbose", "--grid-search", "--no-probability",
-                                         "--no-baselines", "--no-search", "--help"};
+                                         "--no-baselines", "--no-search", "--mirror", "--help"};
 
 Args parse_args(int argc, char** argv) {
   Args a;
@@ -334,7 +336,7 @@ std::vector<TrainingSample> load_samples(const Args& a, int every, const GridPar
 int cmd_train(const Args& a) {
   check_options(a, {"--data", "--out", "--preset", "--set", "--backend", "--preload", "--quiet", "--C", "--gamma",
                     "--grid-search", "--log2c", "--log2g", "--folds", "--threads", "--no-probability", "--info",
-                    "--verbose", "--every", "--grid-every"});
+                    "--verbose", "--every", "--grid-every", "--mirror"});
   if (!a.positional.empty()) throw UsageError("sasl train takes its inputs as --data FEATURES|VIDEO LABELS");
   const auto data = a.all("--data");
   if (data.empty()) throw UsageError("sasl train needs at least one --data FEATURES|VIDEO LABELS");
@@ -360,8 +362,13 @@ int cmd_train(const Args& a) {
 
   const GridParams grid;
   ExtractionParams params;
-  const std::vector<TrainingSample> samples = load_samples(a, every, grid, params);
+  std::vector<TrainingSample> samples = load_samples(a, every, grid, params);
   const bool quiet = a.has("--quiet"), verbose = a.has("--verbose");
+  if (a.has("--mirror")) {
+    const std::vector<TrainingSample> mirrored = mirrored_samples(samples, grid, params);
+    samples.insert(samples.end(), mirrored.begin(), mirrored.end());
+    if (!quiet) std::printf("mirrored: %zu frames, each also seen in a mirror (wrists swapped)\n", samples.size());
+  }
   TrainReport report;
   // Our own lines always (unless --quiet); libsvm's optimiser chatter only with --verbose.
   auto log = [quiet, verbose](const std::string& line) {

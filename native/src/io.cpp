@@ -324,4 +324,34 @@ std::vector<TrainingSample> make_samples(const FeatureFile& features, const std:
   return samples;
 }
 
+int mirrored_cell(const GridParams& grid, int cell) {
+  const cv::Point cr = cell_col_row(grid, cell);
+  return cr.y * grid.cols + (grid.cols - 1 - cr.x) + 1;
+}
+
+std::vector<TrainingSample> mirrored_samples(const std::vector<TrainingSample>& samples, const GridParams& grid,
+                                             const ExtractionParams& params) {
+  if (!params.grid_features)
+    throw Error("mirroring needs features cut from the grid around the face (grid_features, the default preset's); "
+                "these were extracted with grid_features=false, where the face is not at the features' centre");
+  if (std::abs(2 * grid.origin_left - grid.cols) > 1e-9)
+    throw Error("mirroring needs a grid centred on the face (origin_left = cols / 2)");
+  const int w = params.feature_width, h = params.feature_height;
+  std::vector<TrainingSample> out;
+  out.reserve(samples.size());
+  for (const TrainingSample& s : samples) {
+    if (static_cast<int>(s.features.size()) != w * h)
+      throw Error("a training sample has " + std::to_string(s.features.size()) + " features, not " +
+                  std::to_string(w) + " x " + std::to_string(h));
+    TrainingSample m;
+    m.features.resize(s.features.size());
+    for (int r = 0; r < h; ++r)
+      for (int c = 0; c < w; ++c) m.features[r * w + c] = s.features[r * w + (w - 1 - c)];
+    m.right_cell = mirrored_cell(grid, s.left_cell);
+    m.left_cell = mirrored_cell(grid, s.right_cell);
+    out.push_back(std::move(m));
+  }
+  return out;
+}
+
 }  // namespace sasl

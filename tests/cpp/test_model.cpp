@@ -9,6 +9,7 @@
 #include <sstream>
 #include <thread>
 
+#include "sasl/analysis.hpp"
 #include "sasl/error.hpp"
 #include "sasl/model.hpp"
 
@@ -517,6 +518,90 @@ TEST(Train, GridSearchPicksParametersThatCrossValidateWell) {
     return out;
   };
   EXPECT_EQ(results_only(log), results_only(again));
+}
+
+// Mirror augmentation (sasl train --mirror): the features flip left to right and the wrists swap.
+TEST(Mirror, CellsAndFeaturesFlipAndTheWristsSwap) {
+  const sasl::GridParams grid;
+  EXPECT_EQ(sasl::mirrored_cell(grid, 1), 14);
+  EXPECT_EQ(sasl::mirrored_cell(grid, 14), 1);
+  EXPECT_EQ(sasl::mirrored_cell(grid, 15), 28);
+  EXPECT_EQ(sasl::mirrored_cell(grid, 50), 49);  // row 3, column 7 -> column 6
+  EXPECT_EQ(sasl::mirrored_cell(grid, 168), 155);  // bottom right -> bottom left
+  for (int c = 1; c <= grid.cell_count(); ++c) EXPECT_EQ(sasl::mirrored_cell(grid, sasl::mirrored_cell(grid, c)), c);
+  EXPECT_THROW(sasl::mirrored_cell(grid, 0), sasl::Error);
+
+  const auto params = sasl::ExtractionParams::for_preset(sasl::Preset::Default);
+  std::mt19937 rng(3);
+  TrainingSample s;
+  s.right_cell = 31;
+  s.left_cell = 110;
+  s.features = features_for(s.right_cell, s.left_cell, rng);
+  s.features[0] = 0.5f;  // top-left corner: goes to the top-right corner
+  const auto m = sasl::mirrored_samples({s}, grid, params);
+  ASSERT_EQ(m.size(), 1u);
+  EXPECT_EQ(m[0].right_cell, sasl::mirrored_cell(grid, 110));
+  EXPECT_EQ(m[0].left_cell, sasl::mirrored_cell(grid, 31));
+  const int w = params.feature_width, h = params.feature_height;
+  ASSERT_EQ(m[0].features.size(), s.features.size());
+  for (int r = 0; r < h; ++r)
+    for (int c = 0; c < w; ++c) ASSERT_EQ(m[0].features[r * w + c], s.features[r * w + w - 1 - c]) << r << "," << c;
+  EXPECT_EQ(m[0].features[w - 1], 0.5f);
+  const auto back = sasl::mirrored_samples(m, grid, params);
+  EXPECT_EQ(back[0].features, s.features);
+  EXPECT_EQ(back[0].right_cell, s.right_cell);
+  EXPECT_EQ(back[0].left_cell, s.left_cell);
+}
+
+TEST(Mirror, RefusedWhereTheFeaturesAreNotCentredOnTheFace) {
+  std::mt19937 rng(4);
+  TrainingSample s;
+  s.right_cell = 1;
+  s.left_cell = 12;
+  s.features = features_for(1, 12, rng);
+  const auto mod = sasl::ExtractionParams::for_preset(sasl::Preset::Mod);  // whole-frame features
+  ASSERT_FALSE(mod.grid_features);
+  try {
+    sasl::mirrored_samples({s}, sasl::GridParams(), mod);
+    ADD_FAILURE() << "no error";
+  } catch (const sasl::Error& e) {
+    EXPECT_CONTAINS(std::string(e.what()), "grid_features");
+  }
+  sasl::GridParams off_centre;
+  off_centre.origin_left = 5;
+  EXPECT_THROW(sasl::mirrored_samples({s}, off_centre, sasl::ExtractionParams::for_preset(sasl::Preset::Default)),
+               sasl::Error);
+  s.features.pop_back();
+  EXPECT_THROW(sasl::mirrored_samples({s}, sasl::GridParams(), sasl::ExtractionParams::for_preset(sasl::Preset::Default)),
+               sasl::Error);
+}
+
+// Trained on right wrists in the grid's left half only, a model knows no right-wrist cell of the
+// mirrored poses; trained with their mirror images too, it places them.
+TEST(Mirror, AMirroredModelPlacesTheOtherHandednessPoses) {
+  const sasl::GridParams grid;
+  const std::vector<TrainingSample> training = make_samples(64, 5);
+  std::vector<TrainingSample> with_mirror = training;
+  const auto params = sasl::ExtractionParams::for_preset(sasl::Preset::Default);
+  for (auto& m : sasl::mirrored_samples(training, grid, params)) with_mirror.push_back(std::move(m));
+  sasl::SvmParams svm = test_svm_params();
+  svm.probability = false;
+  const WristModel plain = train(training, svm), mirrored = train(with_mirror, svm);
+  std::mt19937 rng(6);
+  int plain_right = 0, mirrored_right = 0, mirrored_left = 0, n = 0;
+  for (int r : kRightCells)
+    for (int l : kLeftCells) {
+      const int right = sasl::mirrored_cell(grid, l), left = sasl::mirrored_cell(grid, r);  // the mirrored pose
+      const std::vector<float> f = features_for(right, left, rng);
+      plain_right += plain.predict(f, false).right_cell == right;
+      const auto p = mirrored.predict(f, false);
+      mirrored_right += p.right_cell == right;
+      mirrored_left += p.left_cell == left;
+      ++n;
+    }
+  EXPECT_EQ(plain_right, 0);  // those cells are not among its classes
+  EXPECT_GE(mirrored_right, n - 1);
+  EXPECT_GE(mirrored_left, n - 1);
 }
 
 }  // namespace

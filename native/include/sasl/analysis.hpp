@@ -105,6 +105,16 @@ std::vector<FrameLabel> parse_labels_csv(std::string_view text, const std::strin
 std::vector<TrainingSample> make_samples(const FeatureFile& features, const std::vector<FrameLabel>& labels,
                                          const GridParams& grid);
 
+// Training augmentation: each sample seen in a mirror, as a signer of the other handedness would
+// give it. The features are flipped left to right and the wrists swap: the right wrist's cell is
+// the mirror image of the left wrist's, and the other way round. Exact only when the features are
+// cut from the grid's own region (grid_features), which is centred on the face like the grid
+// itself; throws sasl::Error otherwise, or when the grid is not symmetric about the face centre.
+std::vector<TrainingSample> mirrored_samples(const std::vector<TrainingSample>& samples, const GridParams& grid,
+                                             const ExtractionParams& params);
+// The cell's mirror image about the grid's vertical centre line (same row, column cols-1-col).
+int mirrored_cell(const GridParams& grid, int cell);
+
 // Atomic write helper: writes through fn to path + ".tmp-XXXX", then renames; removes on failure.
 void write_atomically(const std::string& path, const std::function<void(const std::string& tmp)>& fn);
 
