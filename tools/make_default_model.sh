@@ -8,23 +8,32 @@
 #   tools/make_default_model.sh [--corpus out/corpus] [--preset default] [--out models/default.saslmodel]
 #                               [--every 2] [--grid-every 4] [--log2c 3,11,2] [--log2g -15,-9,2]
 #                               [--folds 3] [--jobs N] [--features out/features]
+#                               [--C X --gamma X] [--mirror]
+#
+# --C and --gamma: train with these instead of the grid search (tools/validate_by_subject.py picks
+# them by holding training subjects out, which the grid search's frame-level folds cannot);
+# --mirror: also train on every frame seen in a mirror (sasl train --mirror).
 #
 # Needs build/bin/sasl (or $SASL_BIN) and a rendered corpus with its index.csv. Running time on the
 # 2-core development machine: see README.md ("Data the project generates").
 set -euo pipefail
 cd "$(dirname "$0")/.."
 corpus=out/corpus preset=default out="" every=2 grid_every=4 log2c=3,11,2 log2g=-15,-9,2 folds=3
-jobs=$(nproc) features=out/features
+jobs=$(nproc) features=out/features C="" gamma="" mirror=()
 while [ $# -gt 0 ]; do
   case "$1" in
     --corpus) corpus=$2 ;; --preset) preset=$2 ;; --out) out=$2 ;; --every) every=$2 ;;
     --grid-every) grid_every=$2 ;; --log2c) log2c=$2 ;; --log2g) log2g=$2 ;; --folds) folds=$2 ;;
-    --jobs) jobs=$2 ;; --features) features=$2 ;;
-    -h|--help) sed -n 2,13p "$0"; exit 0 ;;
+    --jobs) jobs=$2 ;; --features) features=$2 ;; --C) C=$2 ;; --gamma) gamma=$2 ;;
+    --mirror) mirror=(--mirror); shift; continue ;;
+    -h|--help) sed -n 2,18p "$0"; exit 0 ;;
     *) echo "make_default_model: unknown option $1 (see --help)" >&2; exit 2 ;;
   esac
   shift 2
 done
+if { [ -n "$C" ] && [ -z "$gamma" ]; } || { [ -z "$C" ] && [ -n "$gamma" ]; }; then
+  echo "make_default_model: --C and --gamma go together" >&2; exit 2
+fi
 # The shipped model is the default preset's; the others are for the accuracy comparison.
 if [ -z "$out" ]; then
   if [ "$preset" = default ]; then out=models/default.saslmodel; else out=out/models/$preset.saslmodel; fi
@@ -62,9 +71,16 @@ data=()
 while read -r video labels; do
   data+=(--data "$featdir/$(basename "$video" .mp4).saslfeat" "$labels")
 done <<< "$list"
-"$sasl" train "${data[@]}" --out "$out" --every "$every" --grid-search --grid-every "$grid_every" \
-    --log2c "$log2c" --log2g "$log2g" --folds "$folds" \
-    --info "corpus model: $count training videos of $corpus (tools/make_default_model.sh), preset $preset, every $every frames, grid search on every $grid_every, $folds folds" \
+if [ -n "$C" ]; then
+  how=(--C "$C" --gamma "$gamma")
+  what="C=$C gamma=$gamma"
+else
+  how=(--grid-search --grid-every "$grid_every" --log2c "$log2c" --log2g "$log2g" --folds "$folds")
+  what="grid search on every $grid_every, $folds folds"
+fi
+[ ${#mirror[@]} -gt 0 ] && what="$what, mirrored"
+"$sasl" train "${data[@]}" --out "$out" --every "$every" "${how[@]}" "${mirror[@]}" \
+    --info "corpus model: $count training videos of $corpus (tools/make_default_model.sh), preset $preset, every $every frames, $what" \
     | grep -v 'labelled processed frames' || { echo "make_default_model: training failed" >&2; exit 1; }
 done_at=$(date +%s)
 echo "make_default_model: trained in $((done_at - extracted)) s (extraction $((extracted - start)) s); $(du -h "$out" | cut -f1) $out"
