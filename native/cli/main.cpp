@@ -367,7 +367,7 @@ int cmd_train(const Args& a) {
   if (a.has("--mirror")) {
     const std::vector<TrainingSample> mirrored = mirrored_samples(samples, grid, params);
     samples.insert(samples.end(), mirrored.begin(), mirrored.end());
-    if (!quiet) std::printf("mirrored: %zu frames, each also seen in a mirror (wrists swapped)\n", samples.size());
+    if (!quiet) std::printf("mirrored: %zu frames and as many mirror images (wrists swapped)\n", mirrored.size());
   }
   TrainReport report;
   // Our own lines always (unless --quiet); libsvm's optimiser chatter only with --verbose.
