@@ -58,6 +58,8 @@ find_path(LIBSVM_INCLUDE_DIR svm.h PATH_SUFFIXES libsvm REQUIRED)
 find_library(LIBSVM_LIBRARY NAMES svm REQUIRED)
 
 find_package(Threads REQUIRED)
+# zlib: gzip-compressed model files (Debian: zlib1g-dev, which libopencv-dev already pulls in).
+find_package(ZLIB REQUIRED)
 
 # Where OpenCV's own Haar cascades live (Debian: opencv-data); compiled in as the default.
 find_file(SASL_DEFAULT_CASCADE haarcascade_frontalface_alt2.xml

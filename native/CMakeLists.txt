@@ -21,7 +21,7 @@ add_library(sasl_core STATIC
   src/bench.cpp
 )
 target_include_directories(sasl_core PUBLIC include ${LIBSVM_INCLUDE_DIR})
-target_link_libraries(sasl_core PUBLIC ${OpenCV_LIBS} ${LIBSVM_LIBRARY} Threads::Threads)
+target_link_libraries(sasl_core PUBLIC ${OpenCV_LIBS} ${LIBSVM_LIBRARY} Threads::Threads ZLIB::ZLIB)
 target_compile_definitions(sasl_core PRIVATE SASL_DEFAULT_CASCADE="${SASL_DEFAULT_CASCADE}")
 target_compile_options(sasl_core PRIVATE -Wall -Wextra)
 # libsvm's arithmetic, operation by operation: no fused multiply-add (with -march=native or the like,

@@ -6,6 +6,7 @@ packages=(
   build-essential cmake pkg-config
   libopencv-dev opencv-data            # OpenCV (videoio, objdetect, imgproc) and its Haar cascades
   libsvm-dev libsvm-tools              # libsvm (and its grid.py for comparison)
+  zlib1g-dev                           # gzip-compressed model files
   pybind11-dev python3-dev python3-numpy python3-pytest python3-opencv python3-skimage
   libgtest-dev
   blender                              # Debian's Blender 3.4 (Python 3.11)

@@ -79,7 +79,7 @@ else
   what="grid search on every $grid_every, $folds folds"
 fi
 [ ${#mirror[@]} -gt 0 ] && what="$what, mirrored"
-"$sasl" train "${data[@]}" --out "$out" --every "$every" "${how[@]}" "${mirror[@]}" \
+"$sasl" train "${data[@]}" --out "$out" --every "$every" "${how[@]}" "${mirror[@]}" --compress \
     --info "corpus model: $count training videos of $corpus (tools/make_default_model.sh), preset $preset, every $every frames, $what" \
     | grep -v 'labelled processed frames' || { echo "make_default_model: training failed" >&2; exit 1; }
 done_at=$(date +%s)

@@ -94,6 +94,8 @@ train options:
   --mirror                       also train on every frame seen in a mirror, the wrists swapped (a
                                  signer of the other handedness; needs grid_features)
   --no-probability               skip libsvm's probability model (faster training)
+  --compress                     write the model gzip-compressed (about a quarter of the size; every
+                                 reader of models takes either form)
   --info TEXT                    free text stored in the model
   --verbose                      also show libsvm's own output
 
@@ -121,7 +123,7 @@ struct Args {
 };
 
 const std::vector<std::string> kFlags = {"--preload", "--stream", "--quiet", "--verbose", "--grid-search", "--no-probability",
-                                         "--no-baselines", "--no-search", "--mirror", "--help"};
+                                         "--no-baselines", "--no-search", "--mirror", "--compress", "--help"};
 
 Args parse_args(int argc, char** argv) {
   Args a;
@@ -336,7 +338,7 @@ std::vector<TrainingSample> load_samples(const Args& a, int every, const GridPar
 int cmd_train(const Args& a) {
   check_options(a, {"--data", "--out", "--preset", "--set", "--backend", "--preload", "--quiet", "--C", "--gamma",
                     "--grid-search", "--log2c", "--log2g", "--folds", "--threads", "--no-probability", "--info",
-                    "--verbose", "--every", "--grid-every", "--mirror"});
+                    "--verbose", "--every", "--grid-every", "--mirror", "--compress"});
   if (!a.positional.empty()) throw UsageError("sasl train takes its inputs as --data FEATURES|VIDEO LABELS");
   const auto data = a.all("--data");
   if (data.empty()) throw UsageError("sasl train needs at least one --data FEATURES|VIDEO LABELS");
@@ -378,7 +380,7 @@ int cmd_train(const Args& a) {
   search.subsample = grid_every;
   WristModel model = train_model(samples, params, grid, svm, search, log, &report);
   model.info = a.get("--info", "trained by sasl train on " + std::to_string(samples.size()) + " frames");
-  model.save(a.get("--out"));
+  model.save(a.get("--out"), a.has("--compress"));
   if (!quiet) {
     std::printf("trained on %zu frames in %.1f s: right C=%g gamma=%g (%d SVs), left C=%g gamma=%g (%d SVs)\n",
                 samples.size(), report.seconds, model.svm_right.C, model.svm_right.gamma, model.support_vectors_right(),

@@ -190,7 +190,7 @@ PYBIND11_MODULE(_core, m) {
 
   py::class_<WristModel>(m, "Model")
       .def_static("load", &WristModel::load, py::arg("path"), py::call_guard<py::gil_scoped_release>())
-      .def("save", &WristModel::save, py::arg("path"))
+      .def("save", &WristModel::save, py::arg("path"), py::arg("compressed") = false)
       .def_property_readonly("params", [](const WristModel& w) { return to_map(w.extraction); })
       .def_property_readonly("preset", [](const WristModel& w) { return std::string(preset_name(w.extraction.preset)); })
       .def_property_readonly("cell_count", [](const WristModel& w) { return w.grid.cell_count(); })

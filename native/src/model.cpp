@@ -7,7 +7,9 @@
 #include <unistd.h>
 
 #include <atomic>
+#include <algorithm>
 #include <cerrno>
+#include <climits>
 #include <charconv>
 #include <cmath>
 #include <cstdio>
@@ -17,6 +19,8 @@
 #include <mutex>
 #include <set>
 #include <string_view>
+
+#include <zlib.h>
 
 #include "batched_svm.hpp"
 #include "input_file.hpp"
@@ -326,6 +330,67 @@ void write_file_atomically(const std::string& path, std::string_view data) {
   if (std::rename(tmp.c_str(), path.c_str()) != 0) fail("rename: ");
 }
 
+// A model file may be gzip-compressed (sasl train --compress): about a quarter of the text's size.
+bool is_gzip(std::string_view data) {
+  return data.size() >= 2 && static_cast<unsigned char>(data[0]) == 0x1f && static_cast<unsigned char>(data[1]) == 0x8b;
+}
+
+// Bounded, so that a small damaged or hostile file cannot ask for unbounded memory.
+constexpr size_t kMaxModelTextBytes = size_t(4) << 30;
+
+std::string gunzip_model(std::string_view data) {
+  z_stream zs{};
+  if (inflateInit2(&zs, 16 + MAX_WBITS) != Z_OK) throw Error("cannot start gzip decompression");
+  std::string out;
+  zs.next_in = reinterpret_cast<Bytef*>(const_cast<char*>(data.data()));
+  zs.avail_in = static_cast<uInt>(std::min<size_t>(data.size(), UINT_MAX));
+  char buf[1 << 16];
+  int rc = Z_OK;
+  for (;;) {
+    zs.next_out = reinterpret_cast<Bytef*>(buf);
+    zs.avail_out = sizeof buf;
+    rc = inflate(&zs, Z_NO_FLUSH);
+    out.append(buf, sizeof buf - zs.avail_out);
+    if (out.size() > kMaxModelTextBytes) {
+      inflateEnd(&zs);
+      throw Error("the compressed model expands to more than " + std::to_string(kMaxModelTextBytes >> 20) + " MB");
+    }
+    if (rc == Z_STREAM_END) {
+      if (zs.avail_in == 0) break;
+      inflateReset(&zs);  // gzip allows several members one after the other
+      continue;
+    }
+    if (rc == Z_BUF_ERROR && zs.avail_in == 0) {
+      inflateEnd(&zs);
+      throw Error("the compressed model is cut short (the gzip data ends early)");
+    }
+    if (rc != Z_OK) {
+      const std::string why = zs.msg ? zs.msg : "error " + std::to_string(rc);
+      inflateEnd(&zs);
+      throw Error("the compressed model is damaged (gzip: " + why + ")");
+    }
+  }
+  inflateEnd(&zs);
+  return out;
+}
+
+std::string gzip_text(const std::string& text) {
+  z_stream zs{};
+  if (deflateInit2(&zs, 6, Z_DEFLATED, 16 + MAX_WBITS, 8, Z_DEFAULT_STRATEGY) != Z_OK)
+    throw Error("cannot start gzip compression");
+  std::string out;
+  out.resize(deflateBound(&zs, static_cast<uLong>(text.size())));
+  zs.next_in = reinterpret_cast<Bytef*>(const_cast<char*>(text.data()));
+  zs.avail_in = static_cast<uInt>(text.size());
+  zs.next_out = reinterpret_cast<Bytef*>(out.data());
+  zs.avail_out = static_cast<uInt>(out.size());
+  const int rc = deflate(&zs, Z_FINISH);
+  out.resize(zs.total_out);
+  deflateEnd(&zs);
+  if (rc != Z_STREAM_END) throw Error("gzip compression failed");
+  return out;
+}
+
 std::string read_whole_file(const std::string& path) {
   std::error_code ec;
   if (std::filesystem::is_directory(path, ec)) throw Error("model file '" + path + "' is a folder");
@@ -539,7 +604,7 @@ const svm_model* WristModel::left() const { return left_ ? left_->get() : nullpt
 int WristModel::support_vectors_right() const { return right() ? svm_get_nr_sv(right()) : 0; }
 int WristModel::support_vectors_left() const { return left() ? svm_get_nr_sv(left()) : 0; }
 
-void WristModel::save(const std::string& path) const {
+void WristModel::save(const std::string& path, bool compressed) const {
   if (!right() || !left()) throw Error("cannot save model '" + path + "': it has no trained SVMs");
   std::string out = "SASLMODEL " + std::to_string(kModelFormatVersion) + "\n";
   for (const auto& [key, value] : to_map(extraction))
@@ -556,13 +621,17 @@ void WristModel::save(const std::string& path) const {
   const std::string right_text = svm_to_text(right()), left_text = svm_to_text(left());
   out += "right_svm " + std::to_string(right_text.size()) + "\n" + right_text;
   out += "left_svm " + std::to_string(left_text.size()) + "\n" + left_text;
-  write_file_atomically(path, out);
+  if (compressed && out.size() > UINT_MAX) throw Error("cannot save model '" + path + "' compressed: over 4 GB of text");
+  write_file_atomically(path, compressed ? gzip_text(out) : out);
 }
 
 WristModel WristModel::load(const std::string& path) { return load_from_memory(read_whole_file(path), path); }
 
-WristModel WristModel::load_from_memory(std::string_view data, const std::string& path) {
+WristModel WristModel::load_from_memory(std::string_view file_data, const std::string& path) {
   try {
+    std::string inflated;
+    if (is_gzip(file_data)) inflated = gunzip_model(file_data);
+    const std::string_view data = is_gzip(file_data) ? std::string_view(inflated) : file_data;
     const ModelFileParts parts = split_model_file(data);
     HeaderValues h(parts.header);
     WristModel m;

@@ -261,6 +261,35 @@ TEST_F(Model, SaveLoadRoundTrip) {
   }
 }
 
+// sasl train --compress: a gzip file, about a quarter of the text, loading to the same model.
+TEST_F(Model, CompressedSaveLoadsToTheSameModel) {
+  const fs::path text = dir_ / "text.saslmodel", packed = dir_ / "packed.saslmodel", again = dir_ / "again.saslmodel";
+  model_->save(text.string());
+  model_->save(packed.string(), true);
+  const std::string bytes = read_file(packed);
+  ASSERT_GE(bytes.size(), 2u);
+  EXPECT_EQ(static_cast<unsigned char>(bytes[0]), 0x1f);
+  EXPECT_EQ(static_cast<unsigned char>(bytes[1]), 0x8b);
+  EXPECT_LT(bytes.size(), read_file(text).size() / 2);
+  const WristModel a = WristModel::load(text.string()), b = WristModel::load(packed.string());
+  b.save(again.string());
+  EXPECT_EQ(read_file(again), read_file(text));  // the same text inside
+  for (const auto& s : *fresh_) {
+    const auto pa = a.predict(s.features), pb = b.predict(s.features);
+    EXPECT_EQ(pa.right_cell, pb.right_cell);
+    EXPECT_EQ(pa.left_cell, pb.left_cell);
+    EXPECT_EQ(pa.right_prob, pb.right_prob);
+  }
+  // Damage in the compressed form is named as such, one line, naming the file.
+  write_file(dir_ / "cut.saslmodel", bytes.substr(0, bytes.size() / 2));
+  EXPECT_CONTAINS(load_error_of(dir_ / "cut.saslmodel"), "cut short");
+  std::string flipped = bytes;
+  flipped[flipped.size() / 2] = static_cast<char>(flipped[flipped.size() / 2] ^ 0xFF);
+  write_file(dir_ / "flipped.saslmodel", flipped);
+  const std::string why = load_error_of(dir_ / "flipped.saslmodel");
+  EXPECT_TRUE(why.find("damaged") != std::string::npos || why.find("cut short") != std::string::npos) << why;
+}
+
 TEST_F(Model, SaveReplacesAtomicallyAndLeavesNoTemporaryFiles) {
   const fs::path p = dir_ / "m.saslmodel";
   write_file(p, "old content");

@@ -1,4 +1,5 @@
 """Shared fixtures: where the build, the CLI, the module, the real clips and generated clips are."""
+import gzip
 import os
 import pathlib
 import subprocess
@@ -14,6 +15,12 @@ PYTHON_DIR = BUILD / "python"
 GENERATOR = ROOT / "tools" / "make_procedural_clip.py"
 
 sys.path.insert(0, str(PYTHON_DIR))
+
+
+def model_text(path):
+    """A model file's text: the shipped model is gzip-compressed (sasl train --compress)."""
+    data = pathlib.Path(path).read_bytes()
+    return gzip.decompress(data) if data[:2] == b"\x1f\x8b" else data
 
 
 def real_clip(name):

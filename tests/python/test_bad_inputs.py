@@ -5,6 +5,7 @@ Videos, models, labels, the headless Blender batch, a 10-minute run's memory, an
 written to a temporary name and renamed. The media are drawn here, at run time, into
 tests/data/generated/bad_inputs/ (git-ignored; about 6 MB, most of it the 10-minute clip)."""
 import csv
+import gzip
 import os
 import random
 import shutil
@@ -16,7 +17,7 @@ import time
 import numpy as np
 import pytest
 
-from conftest import GENERATOR, PYTHON_DIR, ROOT, SASL, run_sasl
+from conftest import GENERATOR, PYTHON_DIR, ROOT, SASL, model_text, run_sasl
 
 cv2 = pytest.importorskip("cv2")
 
@@ -536,11 +537,16 @@ def test_signer_partly_out_of_frame(quick, sasl_bin, core, media, tmp_path, name
 # ------------------------------------------------------------------------------ models and labels
 
 def damaged_model(tmp_path, how):
-    data = MODEL.read_bytes()
+    data = model_text(MODEL)
     right = data.index(b"right_svm ")
     left = data.index(b"left_svm ", right)
     path = tmp_path / f"{how}.saslmodel"
-    if how.startswith("cut_"):
+    if how.startswith("gz_"):  # the compressed form (sasl train --compress): its own damage, then the text's checks
+        packed = gzip.compress(data, mtime=0)
+        path.write_bytes({"gz_cut": packed[: len(packed) // 2],
+                          "gz_flip": packed[:len(packed) // 2] + bytes([packed[len(packed) // 2] ^ 0xFF]) + packed[len(packed) // 2 + 1:],
+                          "gz_of_cut_text": gzip.compress(data[: right // 2], mtime=0)}[how])
+    elif how.startswith("cut_"):
         at = {"cut_header": right // 2, "cut_right_svm": right + (left - right) // 2,
               "cut_left_svm": left + (len(data) - left) // 2, "cut_last_byte": len(data) - 1}[how]
         path.write_bytes(data[:at])
@@ -562,6 +568,7 @@ MODEL_CASES = {
     "cut_last_byte": ["truncated"], "flip_header": ["unknown parameter", "\\x90"], "flip_right_svm": ["right_svm"], "flip_left_svm": ["left_svm"],
     "flip_section_length": [], "version_0": ["version", "0"], "version_2": ["version", "2"],
     "version_text": ["version"], "no_version": ["version"],
+    "gz_cut": ["compressed", "cut short"], "gz_flip": ["compressed", "damaged"], "gz_of_cut_text": ["truncated"],
 }
 
 

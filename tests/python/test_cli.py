@@ -4,7 +4,7 @@ import csv
 
 import pytest
 
-from conftest import ROOT, real_clip, run_sasl
+from conftest import ROOT, model_text, real_clip, run_sasl
 
 MODEL = ROOT / "models" / "default.saslmodel"
 COLUMNS = ["frame", "face_x", "face_y", "face_w", "face_h", "moving_pixels", "processed", "right_cell", "left_cell"]
@@ -83,7 +83,7 @@ def test_bad_model_refused(sasl_bin, tmp_path, kind):
     elif kind == "truncated":
         model.write_bytes(MODEL.read_bytes()[: MODEL.stat().st_size // 2])
     elif kind == "future":
-        data = MODEL.read_bytes()
+        data = model_text(MODEL)
         first, rest = data.split(b"\n", 1)
         model.write_bytes(b"SASLMODEL 99\n" + rest)
     out = tmp_path / "p.csv"

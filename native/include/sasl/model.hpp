@@ -65,7 +65,8 @@ class WristModel {
   static WristModel load(const std::string& path);  // throws sasl::Error (missing, corrupt, version)
   // The same checks on a file's bytes already in memory; `name` stands for the file in messages.
   static WristModel load_from_memory(std::string_view data, const std::string& name);
-  void save(const std::string& path) const;          // temp file, then rename
+  // Temp file, then rename; compressed: gzip (load reads either).
+  void save(const std::string& path, bool compressed = false) const;
 
   WristPrediction predict(const std::vector<float>& features, bool with_probabilities = true) const;
 
