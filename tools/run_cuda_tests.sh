@@ -43,7 +43,14 @@ logs=${OUT:-/tmp/sasl_cuda_tests}
 mkdir -p "$logs"
 status=0
 cascade=()
-[ -f /usr/share/opencv4/haarcascades/haarcascade_frontalface_alt2.xml ] || cascade=(--set "cascade=$data/haarcascade_frontalface_alt2.xml")
+system_cascade=/usr/share/opencv4/haarcascades/haarcascade_frontalface_alt2.xml
+if [ ! -f "$system_cascade" ] && [ -f "$data/haarcascade_frontalface_alt2.xml" ]; then
+  # The GPU machine has no Debian opencv-data: the tests that use the built-in default cascade
+  # (BatchCuda, CudaFaceGpu) find it where Debian puts it when this user may write there.
+  mkdir -p "$(dirname "$system_cascade")" 2> /dev/null && cp "$data/haarcascade_frontalface_alt2.xml" "$system_cascade" 2> /dev/null ||
+    echo "note: $system_cascade missing and not writable: the tests that need it skip or fail"
+fi
+[ -f "$system_cascade" ] || cascade=(--set "cascade=$data/haarcascade_frontalface_alt2.xml")
 
 echo "== sasl info"
 "$bin/sasl" info || status=1
@@ -102,10 +109,23 @@ if [ "$sanitize" = 1 ]; then
     # the tool needs too); racecheck and initcheck, much slower, stay on the subset.
     everything='CudaBackend.*:CudaKernels.*:CudaEquivalence.*:CudaClassifier.*:CudaSvmGpu.*:CudaFaceGpu.*:BatchCuda.*'
     for tool in memcheck racecheck initcheck; do
-      sanitized=$subset
-      [ "$sanitize_all" = 1 ] && [ $tool = memcheck ] && sanitized=$everything
+      if [ "$sanitize_all" = 1 ] && [ $tool = memcheck ]; then
+        # One run per suite, each with its own time limit, so that one slow suite (the GPU cascade
+        # under memcheck) cannot take the others' time; a suite cut off reports what it printed.
+        IFS=: read -ra suites <<< "$everything"
+        for suite in "${suites[@]}"; do
+          log="$logs/sanitizer_memcheck_${suite%.*}.log"
+          echo "== compute-sanitizer --tool memcheck $suite (log: $log)"
+          timeout "${SASL_SANITIZE_LIMIT:-300}" "$sanitizer" --tool memcheck --error-exitcode 97 "$bin/sasl_unit_tests" \
+              --gtest_filter="$suite" > "$log" 2>&1
+          rc=$?
+          [ $rc = 0 ] || { status=1; echo "   exit $rc (124: cut off by the time limit)"; }
+          grep -E 'ERROR SUMMARY|^\[  (PASSED|FAILED) ' "$log"
+        done
+        continue
+      fi
       echo "== compute-sanitizer --tool $tool (log: $logs/sanitizer_$tool.log)"
-      "$sanitizer" --tool $tool --error-exitcode 97 "$bin/sasl_unit_tests" --gtest_filter="$sanitized" \
+      "$sanitizer" --tool $tool --error-exitcode 97 "$bin/sasl_unit_tests" --gtest_filter="$subset" \
           > "$logs/sanitizer_$tool.log" 2>&1 || status=1
       tail -n 3 "$logs/sanitizer_$tool.log"
     done
