@@ -27,6 +27,8 @@ std::string write_clip(const fs::path& dir, const std::string& name, int frames,
   cv::Mat head;
   std::string photo = SASL_ASTRONAUT_PNG;
   if (photo.empty() || !fs::exists(photo)) photo = sasl_test::source_dir() + "/tests/data/generated/astronaut.png";
+  // The GPU machine may carry only the PPM copy (tools/make_cuda_test_data.sh writes both).
+  if (!fs::exists(photo)) photo = sasl_test::source_dir() + "/tests/data/generated/astronaut.ppm";
   if (fs::exists(photo)) {
     const cv::Mat p = cv::imread(photo);
     if (!p.empty()) cv::resize(p(cv::Rect(140, 20, 180, 180)), head, {100, 100}, 0, 0, cv::INTER_AREA);

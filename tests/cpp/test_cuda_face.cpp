@@ -156,7 +156,10 @@ void add_clip_frames(int every, int per_clip, std::vector<Frame>& out) {
 std::string astronaut_path() {
   std::vector<fs::path> candidates;
   if (std::string(SASL_ASTRONAUT_PNG).size()) candidates.emplace_back(SASL_ASTRONAUT_PNG);
-  for (const fs::path& dir : clip_dirs()) candidates.push_back(dir / "astronaut.png");
+  for (const fs::path& dir : clip_dirs()) {
+    candidates.push_back(dir / "astronaut.png");
+    candidates.push_back(dir / "astronaut.ppm");  // the GPU machine may carry only this copy
+  }
   for (const fs::path& p : candidates) {
     std::error_code ec;
     if (fs::exists(p, ec)) return p.string();
