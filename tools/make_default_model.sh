@@ -31,7 +31,7 @@ while [ $# -gt 0 ]; do
   esac
   shift 2
 done
-if { [ -n "$C" ] && [ -z "$gamma" ]; } || { [ -z "$C" ] && [ -n "$gamma" ]; }; then
+if [ "${C:+set}" != "${gamma:+set}" ]; then
   echo "make_default_model: --C and --gamma go together" >&2; exit 2
 fi
 # The shipped model is the default preset's; the others are for the accuracy comparison.

@@ -338,56 +338,58 @@ bool is_gzip(std::string_view data) {
 // Bounded, so that a small damaged or hostile file cannot ask for unbounded memory.
 constexpr size_t kMaxModelTextBytes = size_t(4) << 30;
 
-std::string gunzip_model(std::string_view data) {
+// zlib's stream state, ended however the function using it leaves.
+struct Inflater {
   z_stream zs{};
-  if (inflateInit2(&zs, 16 + MAX_WBITS) != Z_OK) throw Error("cannot start gzip decompression");
+  Inflater() {
+    if (inflateInit2(&zs, 16 + MAX_WBITS) != Z_OK) throw Error("cannot start gzip decompression");
+  }
+  ~Inflater() { inflateEnd(&zs); }
+};
+struct Deflater {
+  z_stream zs{};
+  Deflater() {
+    if (deflateInit2(&zs, 6, Z_DEFLATED, 16 + MAX_WBITS, 8, Z_DEFAULT_STRATEGY) != Z_OK)
+      throw Error("cannot start gzip compression");
+  }
+  ~Deflater() { deflateEnd(&zs); }
+};
+
+std::string gunzip_model(std::string_view data) {
+  Inflater z;
+  z.zs.next_in = reinterpret_cast<Bytef*>(const_cast<char*>(data.data()));
+  z.zs.avail_in = static_cast<uInt>(std::min<size_t>(data.size(), UINT_MAX));
   std::string out;
-  zs.next_in = reinterpret_cast<Bytef*>(const_cast<char*>(data.data()));
-  zs.avail_in = static_cast<uInt>(std::min<size_t>(data.size(), UINT_MAX));
   char buf[1 << 16];
-  int rc = Z_OK;
   for (;;) {
-    zs.next_out = reinterpret_cast<Bytef*>(buf);
-    zs.avail_out = sizeof buf;
-    rc = inflate(&zs, Z_NO_FLUSH);
-    out.append(buf, sizeof buf - zs.avail_out);
-    if (out.size() > kMaxModelTextBytes) {
-      inflateEnd(&zs);
+    z.zs.next_out = reinterpret_cast<Bytef*>(buf);
+    z.zs.avail_out = sizeof buf;
+    const int rc = inflate(&z.zs, Z_NO_FLUSH);
+    out.append(buf, sizeof buf - z.zs.avail_out);
+    if (out.size() > kMaxModelTextBytes)
       throw Error("the compressed model expands to more than " + std::to_string(kMaxModelTextBytes >> 20) + " MB");
-    }
     if (rc == Z_STREAM_END) {
-      if (zs.avail_in == 0) break;
-      inflateReset(&zs);  // gzip allows several members one after the other
-      continue;
-    }
-    if (rc == Z_BUF_ERROR && zs.avail_in == 0) {
-      inflateEnd(&zs);
+      if (z.zs.avail_in == 0) return out;
+      inflateReset(&z.zs);  // gzip allows several members one after the other
+    } else if (rc == Z_BUF_ERROR && z.zs.avail_in == 0) {
       throw Error("the compressed model is cut short (the gzip data ends early)");
-    }
-    if (rc != Z_OK) {
-      const std::string why = zs.msg ? zs.msg : "error " + std::to_string(rc);
-      inflateEnd(&zs);
-      throw Error("the compressed model is damaged (gzip: " + why + ")");
+    } else if (rc != Z_OK) {
+      throw Error(std::string("the compressed model is damaged (gzip: ") +
+                  (z.zs.msg ? z.zs.msg : "error " + std::to_string(rc)) + ")");
     }
   }
-  inflateEnd(&zs);
-  return out;
 }
 
-std::string gzip_text(const std::string& text) {
-  z_stream zs{};
-  if (deflateInit2(&zs, 6, Z_DEFLATED, 16 + MAX_WBITS, 8, Z_DEFAULT_STRATEGY) != Z_OK)
-    throw Error("cannot start gzip compression");
-  std::string out;
-  out.resize(deflateBound(&zs, static_cast<uLong>(text.size())));
-  zs.next_in = reinterpret_cast<Bytef*>(const_cast<char*>(text.data()));
-  zs.avail_in = static_cast<uInt>(text.size());
-  zs.next_out = reinterpret_cast<Bytef*>(out.data());
-  zs.avail_out = static_cast<uInt>(out.size());
-  const int rc = deflate(&zs, Z_FINISH);
-  out.resize(zs.total_out);
-  deflateEnd(&zs);
-  if (rc != Z_STREAM_END) throw Error("gzip compression failed");
+std::string gzip_text(const std::string& text, const std::string& path) {
+  if (text.size() > UINT_MAX) throw Error("cannot save model '" + path + "' compressed: over 4 GB of text");
+  Deflater z;
+  std::string out(deflateBound(&z.zs, static_cast<uLong>(text.size())), '\0');
+  z.zs.next_in = reinterpret_cast<Bytef*>(const_cast<char*>(text.data()));
+  z.zs.avail_in = static_cast<uInt>(text.size());
+  z.zs.next_out = reinterpret_cast<Bytef*>(out.data());
+  z.zs.avail_out = static_cast<uInt>(out.size());
+  if (deflate(&z.zs, Z_FINISH) != Z_STREAM_END) throw Error("gzip compression failed");
+  out.resize(z.zs.total_out);
   return out;
 }
 
@@ -621,17 +623,16 @@ void WristModel::save(const std::string& path, bool compressed) const {
   const std::string right_text = svm_to_text(right()), left_text = svm_to_text(left());
   out += "right_svm " + std::to_string(right_text.size()) + "\n" + right_text;
   out += "left_svm " + std::to_string(left_text.size()) + "\n" + left_text;
-  if (compressed && out.size() > UINT_MAX) throw Error("cannot save model '" + path + "' compressed: over 4 GB of text");
-  write_file_atomically(path, compressed ? gzip_text(out) : out);
+  write_file_atomically(path, compressed ? gzip_text(out, path) : out);
 }
 
 WristModel WristModel::load(const std::string& path) { return load_from_memory(read_whole_file(path), path); }
 
 WristModel WristModel::load_from_memory(std::string_view file_data, const std::string& path) {
   try {
-    std::string inflated;
-    if (is_gzip(file_data)) inflated = gunzip_model(file_data);
-    const std::string_view data = is_gzip(file_data) ? std::string_view(inflated) : file_data;
+    const bool packed = is_gzip(file_data);
+    const std::string inflated = packed ? gunzip_model(file_data) : std::string();
+    const std::string_view data = packed ? std::string_view(inflated) : file_data;
     const ModelFileParts parts = split_model_file(data);
     HeaderValues h(parts.header);
     WristModel m;
