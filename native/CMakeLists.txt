@@ -16,6 +16,7 @@ add_library(sasl_core STATIC
   src/cpu_backend.cpp
   src/backends.cpp
   src/analysis.cpp
+  src/decoder.cpp
   src/batch.cpp
   src/io.cpp
   src/bench.cpp

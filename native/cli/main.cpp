@@ -48,14 +48,16 @@ commands:
                                  one SVM's cross-validated search over C and gamma, grid.py's
                                  jobs, folds and choice (faster: the kernel shared per gamma)
   predict VIDEO --model MODEL --out PRED.csv
-                                 predict the wrist cells of every frame
+                                 predict the wrist cells of every frame; --decoder viterbi|smooth
+                                 decodes them over the video (see predict options)
   batch VIDEO... --model MODEL --out-dir DIR
                                  predict many videos (DIR/<name>.csv each) on every GPU or core:
                                  --devices all|0,1,...|cpu (default cpu), --jobs N workers per device
   bench VIDEO...                 per-stage frames per second (thesis Table 5.3), end-to-end mean and
                                  minimum instantaneous frames per second and latency per video
                                  (Table 6.6), SVM prediction against libsvm's own path; --json FILE
-  params [--preset P]            list every extraction parameter with its value, unit and help
+  params [--preset P]            list every extraction parameter with its value, unit and help, then
+                                 the decoder's
   info                           version, backends and CUDA devices
 
 common options:
@@ -66,6 +68,16 @@ common options:
   --backend cpu|cuda             compute backend (default cpu)
   --preload                      read every frame into memory first (the thesis's timing mode)
   --quiet                        no summary or progress
+
+predict and batch options:
+  --decoder none|viterbi|smooth  how each frame's cells are chosen (default none: each frame's SVM
+                                 answer, the thesis's method); viterbi: the most likely path through
+                                 the SVMs' probabilities under a motion prior (needs a model with
+                                 probabilities, as the bundled one); smooth: a majority filter that
+                                 keeps holds. With a decoder PRED.csv also has the SVMs' own cells
+                                 (svm_right_cell, svm_left_cell)
+  --decoder-set NAME=VALUE       a decoder parameter (repeatable): viterbi_sigma, viterbi_jump,
+                                 smooth_window (see `sasl params`)
 
 batch options:
   --devices all|0,1,...|cpu      CUDA devices to share the videos out over (all: every one), or cpu
@@ -203,6 +215,19 @@ ExtractionParams extraction_params(const Args& a, const ExtractionParams& base) 
     set_param(p, kv.substr(0, eq), kv.substr(eq + 1));
   }
   return p;
+}
+
+DecoderParams decoder_params(const Args& a) {
+  DecoderParams d;
+  if (a.has("--decoder")) d.decoder = parse_decoder(a.get("--decoder"));
+  for (const auto& kv : a.all("--decoder-set")) {
+    const auto eq = kv.find('=');
+    if (eq == std::string::npos) throw UsageError("--decoder-set needs NAME=VALUE, got '" + kv + "'");
+    const std::string name = kv.substr(0, eq);
+    if (name == "decoder") throw UsageError("choose the decoder with --decoder");
+    set_decoder_param(d, name, kv.substr(eq + 1));
+  }
+  return d;
 }
 
 ProgressFn progress_printer(const Args& a, const std::string& what) {
@@ -451,7 +476,8 @@ int cmd_grid_search(const Args& a) {
 }
 
 int cmd_predict(const Args& a) {
-  check_options(a, {"--model", "--out", "--preset", "--set", "--backend", "--preload", "--quiet", "--dump-stages", "--frames"});
+  check_options(a, {"--model", "--out", "--preset", "--set", "--backend", "--preload", "--quiet", "--dump-stages", "--frames",
+                    "--decoder", "--decoder-set"});
   if (a.positional.size() != 1) throw UsageError("sasl predict needs exactly one VIDEO");
   if (!a.has("--model")) throw UsageError("sasl predict needs --model MODEL");
   if (!a.has("--out")) throw UsageError("sasl predict needs --out PRED.csv");
@@ -465,6 +491,7 @@ int cmd_predict(const Args& a) {
   if (!diff.empty() && !a.has("--quiet"))
     std::fprintf(stderr, "note: predicting with settings other than the model was trained with: %s\n", diff.c_str());
   AnalysisOptions o = analysis_options(a, "predict");
+  o.decoder = decoder_params(a);
   o.keep_probabilities = false;  // PRED.csv has the chosen cells' only: memory stays flat over long videos
   const AnalysisResult r = analyse_video(a.positional[0], p, &model, o);
   write_predictions_csv(a.get("--out"), r);
@@ -480,7 +507,8 @@ int cmd_predict(const Args& a) {
 }
 
 int cmd_batch(const Args& a) {
-  check_options(a, {"--model", "--out-dir", "--preset", "--set", "--devices", "--jobs", "--quiet"});
+  check_options(a, {"--model", "--out-dir", "--preset", "--set", "--devices", "--jobs", "--quiet", "--decoder",
+                    "--decoder-set"});
   if (a.positional.empty()) throw UsageError("sasl batch needs at least one VIDEO");
   if (!a.has("--model")) throw UsageError("sasl batch needs --model MODEL");
   if (!a.has("--out-dir")) throw UsageError("sasl batch needs --out-dir DIR");
@@ -512,6 +540,7 @@ int cmd_batch(const Args& a) {
     std::printf("sasl batch: %zu videos, %zu workers (%s)\n", a.positional.size(), workers.size(),
                 a.get("--devices", "cpu").c_str());
   AnalysisOptions o;
+  o.decoder = decoder_params(a);
   o.keep_probabilities = false;
   std::vector<std::string> failed;
   long long frames = 0;
@@ -620,6 +649,11 @@ int cmd_params(const Args& a) {
     if (group != info.group) std::printf("[%s]\n", (group = info.group).c_str());
     std::printf("  %-22s %-12s %-18s %s\n", info.name, get_param(p, info.name).c_str(), info.unit, info.help);
   }
+  // The decoder's parameters (predict and batch: --decoder, --decoder-set), with their defaults.
+  const auto decoder_values = to_map(DecoderParams{});
+  std::printf("[decoder]\n");
+  for (const auto& info : decoder_param_table())
+    std::printf("  %-22s %-12s %-18s %s\n", info.name, decoder_values.at(info.name).c_str(), info.unit, info.help);
   return 0;
 }
 

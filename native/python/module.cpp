@@ -71,6 +71,9 @@ py::dict to_python(const AnalysisResult& r, const WristModel* model, bool with_f
   d["cleaned_pixels"] = column<int32_t>(r, [](const FramePrediction& f) { return int32_t(f.features.cleaned_pixels); });
   d["right_cell"] = column<int32_t>(r, [](const FramePrediction& f) { return int32_t(f.cells.right_cell); });
   d["left_cell"] = column<int32_t>(r, [](const FramePrediction& f) { return int32_t(f.cells.left_cell); });
+  d["decoder"] = decoder_name(r.decoder);
+  d["svm_right_cell"] = column<int32_t>(r, [](const FramePrediction& f) { return int32_t(f.svm_right_cell); });
+  d["svm_left_cell"] = column<int32_t>(r, [](const FramePrediction& f) { return int32_t(f.svm_left_cell); });
   d["right_conf"] = column<float>(r, [](const FramePrediction& f) { return f.cells.right_conf; });
   d["left_conf"] = column<float>(r, [](const FramePrediction& f) { return f.cells.left_conf; });
   if (model) {
@@ -112,6 +115,18 @@ py::array_t<uint8_t> to_numpy(const cv::Mat& m) {
   py::array_t<uint8_t> a(shape);
   for (int y = 0; y < m.rows; ++y) std::memcpy(a.mutable_data() + size_t(y) * m.cols * ch, m.ptr(y), size_t(m.cols) * ch);
   return a;
+}
+
+py::list table_to_python(const std::vector<ParamInfo>& table) {
+  py::list out;
+  const char* kinds[] = {"bool", "int", "float", "enum", "string"};
+  for (const auto& i : table) {
+    py::dict e;
+    e["name"] = i.name, e["kind"] = kinds[int(i.kind)], e["unit"] = i.unit, e["group"] = i.group;
+    e["help"] = i.help, e["min"] = i.min, e["max"] = i.max, e["choices"] = i.choices;
+    out.append(e);
+  }
+  return out;
 }
 
 // Wraps a Python progress callable so native code can call it from a thread without the GIL.
@@ -174,17 +189,11 @@ PYBIND11_MODULE(_core, m) {
     return out;
   });
   m.def("presets", [] { return std::vector<std::string>{"default", "mod", "orig"}; });
-  m.def("param_table", [] {
-    py::list out;
-    const char* kinds[] = {"bool", "int", "float", "enum", "string"};
-    for (const auto& i : param_table()) {
-      py::dict e;
-      e["name"] = i.name, e["kind"] = kinds[int(i.kind)], e["unit"] = i.unit, e["group"] = i.group;
-      e["help"] = i.help, e["min"] = i.min, e["max"] = i.max, e["choices"] = i.choices;
-      out.append(e);
-    }
-    return out;
-  }, "Every extraction parameter: name, kind, unit, group, help, range, enum choices");
+  m.def("param_table", [] { return table_to_python(param_table()); },
+        "Every extraction parameter: name, kind, unit, group, help, range, enum choices");
+  m.def("decoder_param_table", [] { return table_to_python(decoder_param_table()); },
+        "The temporal decoder's parameters (analyse's decoder dict), in the same form as param_table");
+  m.def("decoder_defaults", [] { return to_map(DecoderParams{}); }, "The decoder parameters' defaults (as text)");
   m.def("preset_params", [](const std::string& preset) { return to_map(ExtractionParams::for_preset(parse_preset(preset))); },
         py::arg("preset") = "default", "Parameter values (as text) of a preset");
 
@@ -209,9 +218,10 @@ PYBIND11_MODULE(_core, m) {
       "analyse",
       [](const std::string& video, const WristModel* model, const std::string& preset,
          const std::map<std::string, std::string>& params, const std::string& backend, bool preload, py::object progress,
-         bool with_features, const std::string& csv_out) {
+         bool with_features, const std::string& csv_out, const std::map<std::string, std::string>& decoder) {
         const ExtractionParams p = params_from(preset, params, model);
         AnalysisOptions o;
+        o.decoder = decoder_from_map(decoder);
         o.backend = backend;
         o.preload = preload;
         o.keep_features = with_features;
@@ -228,22 +238,26 @@ PYBIND11_MODULE(_core, m) {
       },
       py::arg("video"), py::arg("model") = nullptr, py::arg("preset") = "", py::arg("params") = std::map<std::string, std::string>{},
       py::arg("backend") = "cpu", py::arg("preload") = false, py::arg("progress") = py::none(), py::arg("with_features") = false,
-      py::arg("csv_out") = "",
+      py::arg("csv_out") = "", py::arg("decoder") = std::map<std::string, std::string>{},
       "Analyse a video. model may be None (extraction only). progress(done, total) -> False cancels "
       "(raises Cancelled). Returns a dict of NumPy arrays, one row per frame, and the parameters used. "
-      "csv_out: also write PRED.csv (design section 5) there, atomically.");
+      "csv_out: also write PRED.csv (design section 5) there, atomically. decoder: the temporal decoder's "
+      "parameters ({'decoder': 'viterbi'}, see decoder_param_table); right_cell/left_cell are then the "
+      "decoder's and svm_right_cell/svm_left_cell the SVMs' own.");
 
   m.def(
       "analyse_batch",
       [](const std::vector<std::string>& videos, const WristModel* model, const std::string& preset,
          const std::map<std::string, std::string>& params, const std::string& devices, int jobs,
-         const std::vector<std::string>& csv_out, py::object done) {
+         const std::vector<std::string>& csv_out, py::object done, const std::map<std::string, std::string>& decoder) {
         if (done.is_none()) throw Error("analyse_batch needs done(index, result, error, worker)");
         const ExtractionParams p = params_from(preset, params, model);
+        AnalysisOptions options;
+        options.decoder = decoder_from_map(decoder);
         const std::vector<std::string> workers = batch_workers(devices, jobs);
         if (!csv_out.empty() && csv_out.size() != videos.size()) throw Error("csv_out needs one path per video");
         py::gil_scoped_release release;
-        analyse_batch(videos, p, model, workers, AnalysisOptions{}, [&](BatchVideoResult& r) {
+        analyse_batch(videos, p, model, workers, options, [&](BatchVideoResult& r) {
           if (r.ok && !csv_out.empty()) {
             try {
               write_predictions_csv(csv_out[static_cast<size_t>(r.index)], r.result);
@@ -268,6 +282,7 @@ PYBIND11_MODULE(_core, m) {
       py::arg("videos"), py::arg("model") = nullptr, py::arg("preset") = "",
       py::arg("params") = std::map<std::string, std::string>{}, py::arg("devices") = "cpu", py::arg("jobs") = 1,
       py::arg("csv_out") = std::vector<std::string>{}, py::arg("done") = py::none(),
+      py::arg("decoder") = std::map<std::string, std::string>{},
       "Analyse many videos on several workers (devices: 'all', '0,1', ... CUDA devices or 'cpu'; jobs workers "
       "per device). done(index, result or None, error or None, worker) is called once per video in input "
       "order on this thread; returning False stops the batch. csv_out: one PRED.csv path per video.");
@@ -304,6 +319,43 @@ PYBIND11_MODULE(_core, m) {
       py::arg("video"), py::arg("frame"), py::arg("preset") = "", py::arg("params") = std::map<std::string, std::string>{},
       py::arg("model") = nullptr, py::arg("backend") = "cpu",
       "Stage images (face, skin, motion, moving_skin, cleaned, features) of one frame as NumPy arrays");
+
+  m.def(
+      "decode",
+      [](py::array_t<int32_t, py::array::c_style | py::array::forcecast> cells, py::object prob,
+         py::array_t<int32_t, py::array::c_style | py::array::forcecast> frames, double fps,
+         const std::map<std::string, std::string>& decoder, const WristModel* model) {
+        const DecoderParams d = decoder_from_map(decoder);
+        const GridParams grid = model ? model->grid : GridParams{};
+        if (cells.ndim() != 1 || frames.ndim() != 1 || cells.shape(0) != frames.shape(0))
+          throw Error("decode: cells and frames must be 1-D arrays of the same length");
+        const auto T = static_cast<size_t>(cells.shape(0));
+        std::vector<int> c(cells.data(), cells.data() + T), f(frames.data(), frames.data() + T);
+        if (d.decoder == DecoderKind::None) return py::array_t<int32_t>(static_cast<py::ssize_t>(T), c.data());
+        std::vector<int> out;
+        if (d.decoder == DecoderKind::Smooth) {
+          out = smooth_cells(c, f, d.smooth_window);
+        } else {
+          if (prob.is_none()) throw Error("decode: the viterbi decoder needs the per-cell probabilities");
+          auto p = py::array_t<double, py::array::c_style | py::array::forcecast>::ensure(prob);
+          if (!p || p.ndim() != 2 || static_cast<size_t>(p.shape(0)) != T || p.shape(1) != grid.cell_count())
+            throw Error("decode: prob must be a (frames, " + std::to_string(grid.cell_count()) + ") array");
+          std::vector<std::vector<double>> rows(T);
+          std::vector<const std::vector<double>*> ptrs(T);
+          for (size_t t = 0; t < T; ++t) {
+            rows[t].assign(p.data(static_cast<py::ssize_t>(t), 0), p.data(static_cast<py::ssize_t>(t), 0) + grid.cell_count());
+            ptrs[t] = &rows[t];
+          }
+          py::gil_scoped_release release;
+          out = viterbi_cells(ptrs, f, grid, fps, d.viterbi_sigma, d.viterbi_jump);
+        }
+        return py::array_t<int32_t>(static_cast<py::ssize_t>(out.size()), out.data());
+      },
+      py::arg("cells"), py::arg("prob"), py::arg("frames"), py::arg("fps") = 15.0,
+      py::arg("decoder") = std::map<std::string, std::string>{{"decoder", "viterbi"}}, py::arg("model") = nullptr,
+      "One wrist's cells of a video's processed frames (in order; frames: their frame numbers) decoded "
+      "as analyse's decoder does: prob (frames, cells) is needed by viterbi, cells by smooth. The grid is "
+      "the model's, or the default one. Returns the decoded cells (int32).");
 
   m.def("cell_centre", [](int cell, std::tuple<double, double, double, double> face) {
     const auto [x, y, w, h] = face;

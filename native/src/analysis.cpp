@@ -93,6 +93,17 @@ AnalysisResult analyse_video(const std::string& path, const ExtractionParams& pa
     timing->setup_seconds = (steady_now_ns() - setup_start - preload_ns) * 1e-9;
   }
 
+  // Viterbi decodes the whole video once it is classified: it keeps every frame's probabilities until then.
+  const bool decoder_needs_probabilities = classifier && options.decoder.decoder == DecoderKind::Viterbi;
+  if (decoder_needs_probabilities && !model->has_probabilities())
+    throw Error("the viterbi decoder needs the SVMs' per-cell probabilities, and this model was trained without "
+                "them (sasl train without --no-probability), or use the smooth decoder");
+  if (decoder_needs_probabilities && !options.with_probabilities)
+    throw Error("the viterbi decoder needs the SVMs' probabilities (with_probabilities is off)");
+  auto drop_probabilities = [](FramePrediction& f) {
+    std::vector<double>().swap(f.cells.right_prob);
+    std::vector<double>().swap(f.cells.left_prob);
+  };
   auto wants_stages = [&](int index) { return !options.dump_dir.empty() && (dump_all || dump.count(index)); };
   // Streaming: decoding is part of reading a frame (preloaded frames were decoded up front).
   auto read = [&](cv::Mat& frame) {
@@ -155,10 +166,7 @@ AnalysisResult analyse_video(const std::string& path, const ExtractionParams& pa
       const int index = b.first + static_cast<int>(i);
       if (b.wanted[i]) write_stage_images(options.dump_dir, index, *b.wanted[i]);
       if (!options.keep_features) b.out[i].features.features.release();
-      if (!options.keep_probabilities) {
-        std::vector<double>().swap(b.out[i].cells.right_prob);
-        std::vector<double>().swap(b.out[i].cells.left_prob);
-      }
+      if (!options.keep_probabilities && !decoder_needs_probabilities) drop_probabilities(b.out[i]);
       result.frames.push_back(std::move(b.out[i]));
       if (options.progress && !options.progress(index + 1, expected)) throw Cancelled();
     }
@@ -213,6 +221,12 @@ AnalysisResult analyse_video(const std::string& path, const ExtractionParams& pa
   if (pending) finish(*pending);
   if (timing) timing->loop_seconds = (steady_now_ns() - loop_start) * 1e-9;
   if (result.frames.empty()) throw Error("video '" + path + "' has no frames");
+  if (classifier) {
+    decode_result(result, model->grid, options.decoder);
+    result.decoder = options.decoder.decoder;
+    if (!options.keep_probabilities && decoder_needs_probabilities)
+      for (FramePrediction& f : result.frames) drop_probabilities(f);
+  }
   result.warnings = extractor->warnings();
   if (colour.grey())
     result.warnings.push_back("the video has no colour (grey-scale): skin detection works from the nose's hue, so it "

@@ -67,8 +67,11 @@ void write_stage_images(const std::string& dir, int frame, const StageImages& st
 void write_predictions_csv(const std::string& path, const AnalysisResult& result) {
   write_atomically(path, [&](const std::string& tmp) {
     auto out = open_out(tmp, path);
+    // With a decoder the SVMs' own cells follow (right_cell, left_cell are the decoder's).
+    const bool decoded = result.decoder != DecoderKind::None;
     out << "frame,face_x,face_y,face_w,face_h,moving_pixels,processed,right_cell,left_cell,right_conf,left_conf,"
-           "face_held\n";
+           "face_held"
+        << (decoded ? ",svm_right_cell,svm_left_cell\n" : "\n");
     for (const auto& fp : result.frames) {
       const FrameFeatures& f = fp.features;
       out << f.frame << ',';
@@ -82,7 +85,12 @@ void write_predictions_csv(const std::string& path, const AnalysisResult& result
       } else {
         out << ",,,";
       }
-      out << ',' << (f.face_held() ? 1 : 0) << '\n';
+      out << ',' << (f.face_held() ? 1 : 0);
+      if (decoded) {
+        if (f.processed && fp.svm_right_cell > 0) out << ',' << fp.svm_right_cell << ',' << fp.svm_left_cell;
+        else out << ",,";
+      }
+      out << '\n';
     }
     finish(out, path);
   });

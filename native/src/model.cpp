@@ -605,6 +605,9 @@ const svm_model* WristModel::right() const { return right_ ? right_->get() : nul
 const svm_model* WristModel::left() const { return left_ ? left_->get() : nullptr; }
 int WristModel::support_vectors_right() const { return right() ? svm_get_nr_sv(right()) : 0; }
 int WristModel::support_vectors_left() const { return left() ? svm_get_nr_sv(left()) : 0; }
+bool WristModel::has_probabilities() const {
+  return right() && left() && svm_check_probability_model(right()) && svm_check_probability_model(left());
+}
 
 void WristModel::save(const std::string& path, bool compressed) const {
   if (!right() || !left()) throw Error("cannot save model '" + path + "': it has no trained SVMs");

@@ -8,6 +8,7 @@
 #include <string_view>
 #include <vector>
 
+#include "sasl/decoder.hpp"
 #include "sasl/extract.hpp"
 #include "sasl/model.hpp"
 #include "sasl/timing.hpp"
@@ -17,7 +18,8 @@ namespace sasl {
 
 struct FramePrediction {
   FrameFeatures features;
-  WristPrediction cells;  // zero cells when not processed or no model
+  WristPrediction cells;  // zero cells when not processed or no model; the decoder's when one ran
+  int svm_right_cell = 0, svm_left_cell = 0;  // the SVMs' own cells of this frame (= cells without a decoder)
 };
 
 // Progress: (frames done, frames expected or -1). Return false to cancel.
@@ -45,6 +47,7 @@ struct AnalysisOptions {
   bool with_probabilities = true;
   bool keep_probabilities = true;  // keep the per-cell probabilities (right_prob, left_prob) of every frame;
                                    // false: only cells and confidences (memory flat over long videos)
+  DecoderParams decoder;           // over the processed frames once all are classified (decoder.hpp)
   ProgressFn progress;
   // Stage dumps: frames to dump (empty = none; {-1} = all) into dump_dir.
   std::string dump_dir;
@@ -59,6 +62,7 @@ struct AnalysisResult {
   // What the backend had to change to carry on (CUDA out of device memory: fewer frames or rows at
   // once), one line each; the results are the same as without.
   std::vector<std::string> warnings;
+  DecoderKind decoder = DecoderKind::None;  // what chose the cells (AnalysisOptions::decoder)
   int faces_found() const;
   int processed() const;
   // Frames without a detected face that were given the last face found (face_reuse_last).

@@ -78,6 +78,7 @@ class WristModel {
   int feature_size() const { return extraction.feature_width * extraction.feature_height; }
   int support_vectors_right() const;
   int support_vectors_left() const;
+  bool has_probabilities() const;  // both SVMs carry libsvm's probability model (-b 1)
   const svm_model* right() const;
   const svm_model* left() const;
 

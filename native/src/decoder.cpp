@@ -1,0 +1,239 @@
+#include "sasl/decoder.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <limits>
+#include <map>
+
+#include "sasl/analysis.hpp"
+#include "sasl/error.hpp"
+
+namespace sasl {
+
+namespace {
+
+constexpr double kProbabilityFloor = 1e-6;  // an SVM's "impossible" is not certain: bounded cost
+constexpr double kThesisFps = 15.0;          // sigma's unit is cells per 1/15 s, the thesis's frame interval
+
+std::string shortest(double v) {
+  char buf[32];
+  for (int precision = 6; precision <= 17; ++precision) {
+    std::snprintf(buf, sizeof buf, "%.*g", precision, v);
+    if (std::strtod(buf, nullptr) == v) break;
+  }
+  return buf;
+}
+
+double parse_number(const ParamInfo& info, const std::string& text) {
+  char* end = nullptr;
+  const double v = std::strtod(text.c_str(), &end);
+  if (text.empty() || *end != '\0' || !std::isfinite(v))
+    throw Error(std::string("parameter ") + info.name + ": '" + text + "' is not a number");
+  if (v < info.min || v > info.max)
+    throw Error(std::string("parameter ") + info.name + ": " + text + " is outside " + shortest(info.min) + ".." +
+                shortest(info.max));
+  if (info.kind == ParamKind::Int && v != std::floor(v))
+    throw Error(std::string("parameter ") + info.name + ": '" + text + "' is not an integer");
+  return v;
+}
+
+const ParamInfo& find_info(const std::string& name) {
+  for (const ParamInfo& p : decoder_param_table())
+    if (name == p.name) return p;
+  std::string known;
+  for (const ParamInfo& p : decoder_param_table()) known += (known.empty() ? "" : ", ") + std::string(p.name);
+  throw Error("unknown decoder parameter '" + name + "' (known: " + known + ")");
+}
+
+}  // namespace
+
+const char* decoder_name(DecoderKind d) {
+  switch (d) {
+    case DecoderKind::None: return "none";
+    case DecoderKind::Viterbi: return "viterbi";
+    case DecoderKind::Smooth: return "smooth";
+  }
+  return "none";
+}
+
+DecoderKind parse_decoder(const std::string& name) {
+  if (name == "none") return DecoderKind::None;
+  if (name == "viterbi") return DecoderKind::Viterbi;
+  if (name == "smooth") return DecoderKind::Smooth;
+  throw Error("unknown decoder '" + name + "' (use none, viterbi or smooth)");
+}
+
+const std::vector<ParamInfo>& decoder_param_table() {
+  static const std::vector<ParamInfo> table = {
+      {"decoder", ParamKind::Enum, "", "decoder",
+       "How each frame's cells are chosen: none = each frame's SVM answer alone (the thesis); viterbi = the most "
+       "likely path through the SVMs' probabilities under a motion prior; smooth = a majority filter that keeps holds",
+       0, 2, "none,viterbi,smooth"},
+      {"viterbi_sigma", ParamKind::Float, "cells per 1/15 s", "decoder",
+       "Viterbi: how far a wrist is expected to move between frames (the prior's spread; scaled with the time "
+       "between processed frames)",
+       0.05, 100, nullptr},
+      {"viterbi_jump", ParamKind::Float, "probability", "decoder",
+       "Viterbi: the chance, per step between processed frames, of a jump to any cell (bounds the cost of a fast real move)", 0, 0.999, nullptr},
+      {"smooth_window", ParamKind::Int, "processed frames", "decoder",
+       "Smooth: frames in the majority window centred on each frame", 3, 99, nullptr},
+  };
+  return table;
+}
+
+std::map<std::string, std::string> to_map(const DecoderParams& d) {
+  return {{"decoder", decoder_name(d.decoder)},
+          {"viterbi_sigma", shortest(d.viterbi_sigma)},
+          {"viterbi_jump", shortest(d.viterbi_jump)},
+          {"smooth_window", std::to_string(d.smooth_window)}};
+}
+
+void set_decoder_param(DecoderParams& d, const std::string& name, const std::string& value) {
+  const ParamInfo& info = find_info(name);
+  if (name == "decoder") d.decoder = parse_decoder(value);
+  else if (name == "viterbi_sigma") d.viterbi_sigma = parse_number(info, value);
+  else if (name == "viterbi_jump") d.viterbi_jump = parse_number(info, value);
+  else d.smooth_window = static_cast<int>(parse_number(info, value));
+}
+
+DecoderParams decoder_from_map(const std::map<std::string, std::string>& values) {
+  DecoderParams d;
+  for (const auto& [k, v] : values) set_decoder_param(d, k, v);
+  return d;
+}
+
+std::vector<int> viterbi_cells(const std::vector<const std::vector<double>*>& prob, const std::vector<int>& frames,
+                               const GridParams& grid, double fps, double sigma, double jump) {
+  const size_t T = prob.size();
+  const int C = grid.cell_count();
+  if (frames.size() != T) throw Error("viterbi: " + std::to_string(T) + " probability rows but " +
+                                      std::to_string(frames.size()) + " frame numbers");
+  if (!(sigma > 0) || !std::isfinite(sigma)) throw Error("viterbi: sigma must be more than 0");
+  if (!(jump >= 0 && jump < 1)) throw Error("viterbi: jump must be in [0, 1)");
+  if (T == 0) return {};
+  for (size_t t = 0; t < T; ++t) {
+    if (!prob[t] || static_cast<int>(prob[t]->size()) != C)
+      throw Error("viterbi: frame " + std::to_string(frames[t]) + " has " +
+                  std::to_string(prob[t] ? prob[t]->size() : 0) + " cell probabilities, the grid has " +
+                  std::to_string(C) + " cells (a model trained without probabilities cannot use viterbi)");
+    if (t > 0 && frames[t] <= frames[t - 1]) throw Error("viterbi: frame numbers must increase");
+  }
+  const double rate = fps > 0 && std::isfinite(fps) ? fps : kThesisFps;
+
+  std::vector<double> d2(static_cast<size_t>(C) * C);
+  for (int i = 0; i < C; ++i) {
+    const cv::Point a = cell_col_row(grid, i + 1);
+    for (int j = 0; j < C; ++j) {
+      const cv::Point b = cell_col_row(grid, j + 1);
+      d2[static_cast<size_t>(i) * C + j] = double(a.x - b.x) * (a.x - b.x) + double(a.y - b.y) * (a.y - b.y);
+    }
+  }
+  // Log transitions per gap between processed frames, from i (row) to j (column); videos have few
+  // distinct gaps, so each is worked out once.
+  std::map<int, std::vector<double>> by_gap;
+  auto transitions = [&](int gap) -> const std::vector<double>& {
+    auto [it, fresh] = by_gap.try_emplace(gap);
+    if (fresh) {
+      const double s = sigma * std::max(gap, 1) * kThesisFps / rate;
+      std::vector<double>& a = it->second;
+      a.resize(d2.size());
+      for (int i = 0; i < C; ++i) {
+        double* row = &a[static_cast<size_t>(i) * C];
+        double sum = 0;
+        for (int j = 0; j < C; ++j) sum += row[j] = std::exp(-d2[static_cast<size_t>(i) * C + j] / (2 * s * s));
+        for (int j = 0; j < C; ++j) row[j] = std::log(std::max((1 - jump) * row[j] / sum + jump / C, 1e-300));
+      }
+    }
+    return it->second;
+  };
+  auto emission = [&](size_t t, int c) { return std::log(std::max((*prob[t])[c], kProbabilityFloor)); };
+
+  std::vector<double> delta(C), next(C);
+  std::vector<int> back(T * C, 0);
+  for (int c = 0; c < C; ++c) delta[c] = emission(0, c);
+  for (size_t t = 1; t < T; ++t) {
+    const std::vector<double>& a = transitions(frames[t] - frames[t - 1]);
+    int* from = &back[t * C];
+    for (int j = 0; j < C; ++j) {
+      double best = -std::numeric_limits<double>::infinity();
+      int arg = 0;
+      for (int i = 0; i < C; ++i) {
+        const double v = delta[i] + a[static_cast<size_t>(i) * C + j];
+        if (v > best) best = v, arg = i;  // the first of equals, as NumPy's argmax
+      }
+      from[j] = arg;
+      next[j] = best + emission(t, j);
+    }
+    delta.swap(next);
+  }
+  std::vector<int> path(T);
+  path[T - 1] = static_cast<int>(std::max_element(delta.begin(), delta.end()) - delta.begin());
+  for (size_t t = T - 1; t > 0; --t) path[t - 1] = back[t * C + path[t]];
+  for (int& c : path) ++c;
+  return path;
+}
+
+std::vector<int> smooth_cells(const std::vector<int>& cells, const std::vector<int>& frames, int window) {
+  if (frames.size() != cells.size())
+    throw Error("smooth: " + std::to_string(cells.size()) + " cells but " + std::to_string(frames.size()) +
+                " frame numbers");
+  const int T = static_cast<int>(cells.size());
+  const int half = std::max(window / 2, 1);
+  std::vector<int> out = cells;
+  std::map<int, int> counts;
+  for (int t = 0; t < T; ++t) {
+    counts.clear();
+    for (int i = std::max(0, t - half); i <= std::min(T - 1, t + half); ++i)
+      if (std::abs(frames[i] - frames[t]) <= 2 * half) ++counts[cells[i]];
+    // The most frequent cell (the smallest of equals, as NumPy's unique + argmax), if a strict majority.
+    int best = cells[t], most = 0;
+    for (const auto& [cell, n] : counts)
+      if (n > most) best = cell, most = n;
+    if (most > half) out[t] = best;
+  }
+  return out;
+}
+
+void decode_result(AnalysisResult& result, const GridParams& grid, const DecoderParams& params) {
+  std::vector<size_t> rows;
+  std::vector<int> frames;
+  for (size_t i = 0; i < result.frames.size(); ++i) {
+    FramePrediction& f = result.frames[i];
+    f.svm_right_cell = f.cells.right_cell;
+    f.svm_left_cell = f.cells.left_cell;
+    if (f.features.processed && f.cells.right_cell > 0) {
+      rows.push_back(i);
+      frames.push_back(f.features.frame);
+    }
+  }
+  if (params.decoder == DecoderKind::None || rows.empty()) return;
+
+  auto decode_wrist = [&](bool right) {
+    if (params.decoder == DecoderKind::Viterbi) {
+      std::vector<const std::vector<double>*> prob;
+      for (size_t r : rows) {
+        const WristPrediction& w = result.frames[r].cells;
+        prob.push_back(right ? &w.right_prob : &w.left_prob);
+      }
+      if (prob.front()->empty())
+        throw Error("the viterbi decoder needs the SVMs' per-cell probabilities: the model was trained without "
+                    "them (train with probabilities, or use the smooth decoder)");
+      return viterbi_cells(prob, frames, grid, result.fps, params.viterbi_sigma, params.viterbi_jump);
+    }
+    std::vector<int> cells;
+    for (size_t r : rows) cells.push_back(right ? result.frames[r].cells.right_cell : result.frames[r].cells.left_cell);
+    return smooth_cells(cells, frames, params.smooth_window);
+  };
+  const std::vector<int> right = decode_wrist(true), left = decode_wrist(false);
+  for (size_t k = 0; k < rows.size(); ++k) {
+    WristPrediction& w = result.frames[rows[k]].cells;
+    w.right_cell = right[k];
+    w.left_cell = left[k];
+    if (!w.right_prob.empty()) w.right_conf = static_cast<float>(w.right_prob[right[k] - 1]);
+    if (!w.left_prob.empty()) w.left_conf = static_cast<float>(w.left_prob[left[k] - 1]);
+  }
+}
+
+}  // namespace sasl
