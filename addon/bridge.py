@@ -108,6 +108,24 @@ def param_table():
     return list(native().param_table())
 
 
+def decoder_param_table():
+    """The temporal decoder's parameters (native/src/decoder.cpp), as param_table gives them."""
+    return native().decoder_param_table()
+
+
+def decoder_defaults():
+    return native().decoder_defaults()
+
+
+def check_decoder(values):
+    """Decoder parameter values checked by the core (names, ranges); all of them, defaults filled in."""
+    m = native()
+    try:
+        return m.decoder_params(dict(values))
+    except m.Error as e:
+        raise NativeError(str(e)) from None
+
+
 def preset_params(preset):
     return dict(native().preset_params(preset))
 
@@ -156,9 +174,10 @@ def _with_cascade(params):
     return params
 
 
-def analyse(video, model_path, params, preset="", backend="cpu", progress=None, csv_out=""):
+def analyse(video, model_path, params, preset="", backend="cpu", progress=None, csv_out="", decoder=None):
     """Runs the native pipeline; returns the module's dict of NumPy arrays. Thread-safe: called
-    from the modal operator's worker thread with the GIL released inside."""
+    from the modal operator's worker thread with the GIL released inside. decoder: the temporal
+    decoder's parameter values ({"decoder": "viterbi", ...}; None: the SVMs' own cells)."""
     m = native()
     if not video:
         raise NativeError("no video chosen")
@@ -167,14 +186,14 @@ def analyse(video, model_path, params, preset="", backend="cpu", progress=None, 
     model = load_model(model_path)
     try:
         return m.analyse(video, model, preset=preset, params=_with_cascade(params), backend=backend, progress=progress,
-                         csv_out=csv_out)
+                         csv_out=csv_out, decoder=dict(decoder or {}))
     except m.Cancelled:
         raise Cancelled() from None
     except m.Error as e:
         raise NativeError(str(e)) from None
 
 
-def analyse_batch(videos, model_path, params, preset="", devices="cpu", jobs=1, csv_out=(), done=None):
+def analyse_batch(videos, model_path, params, preset="", devices="cpu", jobs=1, csv_out=(), done=None, decoder=None):
     """Analyses many videos on several workers (devices: "all", "0,1", ... or "cpu"; jobs workers per
     device). done(index, result, error, worker) runs on this thread once per video, in input order
     (result None and error a message for a video that failed); returning False stops the batch."""
@@ -182,7 +201,7 @@ def analyse_batch(videos, model_path, params, preset="", devices="cpu", jobs=1, 
     model = load_model(model_path)
     try:
         m.analyse_batch(list(videos), model, preset=preset, params=_with_cascade(params), devices=devices, jobs=jobs,
-                        csv_out=list(csv_out), done=done)
+                        csv_out=list(csv_out), done=done, decoder=dict(decoder or {}))
     except m.Error as e:
         raise NativeError(str(e)) from None
 

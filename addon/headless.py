@@ -3,6 +3,7 @@
     blender -b --factory-startup -P addon/headless.py -- animate VIDEO... --out DIR
             [--model M] [--render] [--backend cpu|cuda] [--preset default|mod|orig] [--set NAME=VALUE]...
             [--interpolation BEZIER|LINEAR|CONSTANT] [--summary-dir DIR]
+            [--decoder none|viterbi|smooth] [--decoder-set NAME=VALUE]...
 
 Per video: DIR/<stem>.blend (our avatar, keyed), DIR/<stem>.csv (PRED.csv columns) and with
 --render DIR/<stem>.mp4 (input left, avatar right, the video's frame rate). One summary line per
@@ -10,6 +11,8 @@ video; a failing video is reported and the batch goes on; the exit code is 1 if 
 Outputs are written to hidden part files and renamed into place once all of a video's outputs are
 written, so a failed run leaves that video's earlier outputs intact. The .blend files need no
 Python to play back (no drivers, no text blocks): they open with auto-run disabled.
+--decoder chooses how each frame's cells are picked, as `sasl predict --decoder` (default none: the
+SVMs' own cells); with one, the CSV also has the SVMs' own cells (svm_right_cell, svm_left_cell).
 With --summary-dir, each video's result is also written as DIR/<stem>.json (status ok or failed,
 frames, processed, faces, fps, error, outputs, settings), atomically and after its outputs are in
 place (tools/slurm_batch.py reads them to skip finished videos and to gather a report).
@@ -53,6 +56,10 @@ def parse(argv):
     a.add_argument("--jobs", type=int, default=1, help="with --devices: videos in flight per device (default 1)")
     a.add_argument("--preset", default="", help="default, mod or orig (default: the model's)")
     a.add_argument("--set", action="append", default=[], metavar="NAME=VALUE")
+    a.add_argument("--decoder", default="none", choices=["none", "viterbi", "smooth"],
+                   help="temporal decoder over each video's cells (default none: the SVMs' own, the thesis's)")
+    a.add_argument("--decoder-set", action="append", default=[], metavar="NAME=VALUE",
+                   help="a decoder parameter: viterbi_sigma, viterbi_jump, smooth_window")
     a.add_argument("--interpolation", default="BEZIER", choices=["BEZIER", "LINEAR", "CONSTANT"])
     a.add_argument("--summary-dir", default="",
                    help="also write each video's result as DIR/<stem>.json, after its outputs are in place")
@@ -149,6 +156,7 @@ def write_summary(video, args, out_dir, summary=None, error=None, seconds=None):
               "warnings": summary.warnings.splitlines() if ok else [], "fps": round(summary.fps, 3) if ok else None,
               "seconds": None if seconds is None else round(seconds, 3), "outputs": outputs if ok else {},
               "model": os.path.abspath(args.model) if args.model else "", "preset": args.preset, "set": args.set,
+              "decoder": args.decoder, "decoder_set": args.decoder_set,
               "render": args.render, "interpolation": args.interpolation, "backend": args.backend,
               "devices": args.devices, "host": socket.gethostname(), "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
     path = os.path.join(args.summary_dir, stem + ".json")
@@ -178,6 +186,19 @@ def settings(args):
     return model, values
 
 
+def decoder_settings(args):
+    """The decoder's parameter values for the run, checked by the core (names and ranges)."""
+    values = {"decoder": args.decoder}
+    for kv in args.decoder_set:
+        name, sep, value = kv.partition("=")
+        if not sep:
+            raise bridge.NativeError(f"--decoder-set needs NAME=VALUE, got '{kv}'")
+        if name == "decoder":
+            raise bridge.NativeError("choose the decoder with --decoder")
+        values[name] = value
+    return bridge.check_decoder(values)
+
+
 def write_outputs(video, stem, args, parts, result=None):
     scene = fresh_scene()
     s = scene.sasl
@@ -186,6 +207,8 @@ def write_outputs(video, stem, args, parts, result=None):
     s.model = model
     s.interpolation = args.interpolation
     properties.set_param_values(s.params, values)
+    decoder = decoder_settings(args)
+    properties.set_param_values(s.decoder, decoder, properties.DECODER_TABLE)  # kept in the .blend
     if result is None:
         backend = args.backend if args.backend in bridge.available_backends() else None
         if backend is None:
@@ -202,7 +225,7 @@ def write_outputs(video, stem, args, parts, result=None):
             return True
 
         result = bridge.analyse(s.video, model, properties.param_values(s.params), args.preset or "", backend,
-                                progress=progress, csv_out=parts["csv"])
+                                progress=progress, csv_out=parts["csv"], decoder=decoder)
     summary = animate.apply_result(bpy.context, s, result, s.video)
     save_blend(parts["blend"])
     if "mp4" in parts:
@@ -226,6 +249,7 @@ def run_batch(args, out_dir):
     s = fresh_scene().sasl
     properties.set_param_values(s.params, values)
     params = properties.param_values(s.params)
+    decoder = decoder_settings(args)
     csv_parts = [output_paths(v, args, out_dir)[2]["csv"] for v in args.videos]
 
     def done(index, result, error, worker):
@@ -243,7 +267,7 @@ def run_batch(args, out_dir):
 
     try:
         bridge.analyse_batch([os.path.abspath(v) for v in args.videos], model, params, args.preset or "",
-                             args.devices, args.jobs, csv_parts, done)
+                             args.devices, args.jobs, csv_parts, done, decoder=decoder)
     finally:
         for part in csv_parts:  # videos not reached (the batch refused to start, or stopped)
             if os.path.exists(part):
@@ -275,6 +299,11 @@ def main(argv):
             print(f"headless: cannot use --summary-dir {args.summary_dir}: {e.strerror or e}", file=sys.stderr)
             return 1
     addon.register()
+    try:
+        decoder_settings(args)  # bad decoder settings: one error before any video
+    except bridge.NativeError as e:
+        print(f"headless: {e}", file=sys.stderr)
+        return 1
     failed = 0
     if args.devices:
         try:

@@ -8,7 +8,7 @@ from bpy.props import IntProperty
 from . import bridge
 from .core import animate, preview
 from .core.job import AnalysisJob
-from .properties import param_values, set_param_values
+from .properties import decoder_values, param_values, set_param_values
 
 ADDON_ID = __package__
 
@@ -75,6 +75,7 @@ class Inputs:
         animate.targets(s)
         self.scene = context.scene.name
         self.params = param_values(s.params)
+        self.decoder = decoder_values(s.decoder)
         self.preset = s.preset
         self.backend = resolve_backend(operator, s)
 
@@ -164,7 +165,8 @@ class SASL_OT_animate(bpy.types.Operator):
             inputs = Inputs(self, context)
             limit = self.cancel_after
             result = bridge.analyse(inputs.video, inputs.model, inputs.params, inputs.preset, inputs.backend,
-                                    progress=(lambda done, total: done < limit) if limit else None)
+                                    progress=(lambda done, total: done < limit) if limit else None,
+                                    decoder=inputs.decoder)
         except (bridge.NativeError, animate.AnimateError) as e:
             self.report({'ERROR'}, str(e))
             return {'CANCELLED'}

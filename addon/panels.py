@@ -51,6 +51,8 @@ class SASL_PT_main(SidebarPanel, bpy.types.Panel):
             box.label(text=r.video, icon='FILE_MOVIE')
             box.label(text=f"{r.frames} frames, {r.processed} processed, {r.faces} faces, {r.held} held")
             box.label(text=f"{r.fps:.0f} frames per second")
+            if r.decoder and r.decoder != "none":
+                box.label(text=f"{r.decoder} decoder changed {r.decoded_changes} wrist cells")
             for line in r.warnings.splitlines():
                 box.label(text=line, icon='ERROR')
 
@@ -100,6 +102,27 @@ class SASL_PT_preview(SidebarPanel, bpy.types.Panel):
         col.template_icon(icon_value=img.preview.icon_id, scale=10.0)
 
 
+class SASL_PT_decoder(SidebarPanel, bpy.types.Panel):
+    """How each frame's cells are chosen: the SVMs' own, or a decoder over the whole video."""
+    bl_parent_id = "SASL_PT_main"
+    bl_label = "Temporal decoder"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    def draw(self, context):
+        d = getattr(context.scene.sasl, "decoder", None)
+        col = self.layout.column()
+        if d is None or not properties.DECODER_TABLE:
+            col.label(text="Needs the native module", icon='ERROR')
+            return
+        col.prop(d, "decoder")
+        # Only the chosen decoder's own parameters (their names start with it).
+        for p in properties.DECODER_TABLE:
+            if p["name"] != "decoder" and p["name"].startswith(d.decoder + "_"):
+                col.prop(d, p["name"])
+        if d.decoder == "viterbi":
+            col.label(text="Needs a model with probabilities (the bundled one has them)", icon='INFO')
+
+
 def _group_panel(group, label):
     def draw(self, context):
         params = context.scene.sasl.params
@@ -122,7 +145,7 @@ class SASL_PT_params(SidebarPanel, bpy.types.Panel):
         self.layout.label(text=f"Starting from preset: {context.scene.sasl.preset}")
 
 
-classes = [SASL_PT_main, SASL_PT_rig, SASL_PT_preview, SASL_PT_params] + [_group_panel(g, l) for g, l in GROUPS]
+classes = [SASL_PT_main, SASL_PT_rig, SASL_PT_preview, SASL_PT_decoder, SASL_PT_params] + [_group_panel(g, l) for g, l in GROUPS]
 
 
 def register():

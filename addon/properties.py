@@ -1,5 +1,6 @@
-"""Scene properties: the panel's inputs, every extraction parameter (built from the native
-module's parameter table, so a parameter added in C++ appears here by itself), and the result."""
+"""Scene properties: the panel's inputs, every extraction parameter and the temporal decoder's
+(built from the native module's parameter tables, so a parameter added in C++ appears here by
+itself), and the result."""
 import bpy
 from bpy.props import (BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty, IntProperty,
                        PointerProperty, StringProperty)
@@ -52,15 +53,28 @@ def _is_armature(self, obj):
 def _param_annotations():
     """One Blender property per native parameter, defaults from the `default` preset."""
     try:
-        table = bridge.param_table()
-        defaults = bridge.preset_params("default")
+        return _table_annotations(bridge.param_table(), bridge.preset_params("default"), _schedule_preview)
     except bridge.NativeError:
         return {}, []
+
+
+def _decoder_annotations():
+    """One Blender property per decoder parameter, with the core's defaults (the decoder does not
+    change the stage images, so no preview refresh)."""
+    try:
+        return _table_annotations(bridge.decoder_param_table(), bridge.decoder_defaults(), None)
+    except bridge.NativeError:
+        return {}, []
+
+
+def _table_annotations(table, defaults, update):
     ann = {}
     for p in table:
         name, kind, desc = p["name"], p["kind"], f'{p["help"]}' + (f' [{p["unit"]}]' if p["unit"] else "")
         value = defaults[name]
-        common = dict(name=name.replace("_", " ").capitalize(), description=desc, update=_schedule_preview)
+        common = dict(name=name.replace("_", " ").capitalize(), description=desc)
+        if update is not None:
+            common["update"] = update
         if kind == "bool":
             ann[name] = BoolProperty(default=value == "true", **common)
         elif kind == "int":
@@ -83,10 +97,16 @@ class SASL_PG_result(bpy.types.PropertyGroup):
     held: IntProperty(name="Held faces", description="Frames without a detected face that were given the last face found")
     fps: FloatProperty(name="Frames per second")
     warnings: StringProperty(name="Warnings", description="What the backend changed to carry on, one per line")
+    decoder: StringProperty(name="Decoder", description="What chose the keyed cells: none (the SVMs' own) or a decoder")
+    decoded_changes: IntProperty(name="Cells the decoder changed",
+                                 description="Wrist cells (both wrists, all processed frames) where the decoder's "
+                                             "differ from the SVMs' own")
 
 
 SASL_PG_params = None  # built in register(), from the native parameter table
 PARAM_TABLE = []
+SASL_PG_decoder = None  # the same from the temporal decoder's table
+DECODER_TABLE = []
 
 
 class SASL_PG_settings(bpy.types.PropertyGroup):
@@ -122,17 +142,22 @@ class SASL_PG_settings(bpy.types.PropertyGroup):
     result: PointerProperty(type=SASL_PG_result)
 
 
-def param_values(params):
-    """The panel's parameters as the text values the native module takes."""
+def param_values(params, table=None):
+    """The panel's parameters (or the decoder's, with DECODER_TABLE) as the text values the native
+    module takes."""
     out = {}
-    for p in PARAM_TABLE:
+    for p in PARAM_TABLE if table is None else table:
         v = getattr(params, p["name"])
         out[p["name"]] = ("true" if v else "false") if p["kind"] == "bool" else repr(v) if p["kind"] == "float" else str(v)
     return out
 
 
-def set_param_values(params, values):
-    for p in PARAM_TABLE:
+def decoder_values(decoder):
+    return param_values(decoder, DECODER_TABLE)
+
+
+def set_param_values(params, values, table=None):
+    for p in PARAM_TABLE if table is None else table:
         if p["name"] not in values:
             continue
         v = values[p["name"]]
@@ -142,11 +167,15 @@ def set_param_values(params, values):
 
 
 def register():
-    global SASL_PG_params, PARAM_TABLE
+    global SASL_PG_params, PARAM_TABLE, SASL_PG_decoder, DECODER_TABLE
     ann, PARAM_TABLE = _param_annotations()
     SASL_PG_params = type("SASL_PG_params", (bpy.types.PropertyGroup,), {"__annotations__": ann})
     bpy.utils.register_class(SASL_PG_params)
     SASL_PG_settings.__annotations__["params"] = PointerProperty(type=SASL_PG_params)
+    ann, DECODER_TABLE = _decoder_annotations()
+    SASL_PG_decoder = type("SASL_PG_decoder", (bpy.types.PropertyGroup,), {"__annotations__": ann})
+    bpy.utils.register_class(SASL_PG_decoder)
+    SASL_PG_settings.__annotations__["decoder"] = PointerProperty(type=SASL_PG_decoder)
     bpy.utils.register_class(SASL_PG_result)
     bpy.utils.register_class(SASL_PG_settings)
     bpy.types.Scene.sasl = PointerProperty(type=SASL_PG_settings)
@@ -156,5 +185,7 @@ def unregister():
     del bpy.types.Scene.sasl
     bpy.utils.unregister_class(SASL_PG_settings)
     bpy.utils.unregister_class(SASL_PG_result)
+    bpy.utils.unregister_class(SASL_PG_decoder)
     bpy.utils.unregister_class(SASL_PG_params)
     SASL_PG_settings.__annotations__.pop("params", None)
+    SASL_PG_settings.__annotations__.pop("decoder", None)

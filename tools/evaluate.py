@@ -129,6 +129,8 @@ class Grid:
 
 
 # -------------------------------------------------------------------------------------- decoders
+# The reference implementations of the core's decoders (native/src/decoder.cpp), which evaluation
+# uses when the module has them; tests/python/test_decoder.py checks that both give the same cells.
 
 def viterbi(prob, frames=None, grid=None, sigma=1.0, fps=15.0, jump=0.01, floor=1e-6):
     """Most likely cell sequence given per-frame cell probabilities and a motion prior.
@@ -498,7 +500,16 @@ def evaluate_video(sasl, item, preset, model, model_preset, opts):
         for w in WRISTS:
             if dec == "viterbi" and prob[w] is None:
                 raise EvalError("the module returned no per-cell probabilities; the Viterbi decoder needs them")
-            cells[w] = decode(dec, raw[w], prob[w], pf, grid, out["fps"], opts["sigma"], opts["window"], opts["jump"])
+            if hasattr(sasl, "decode"):  # the core's decoder, as `sasl predict --decoder` and the add-on run it
+                settings = {"decoder": dec, "viterbi_sigma": repr(float(opts["sigma"])),
+                            "viterbi_jump": repr(float(opts["jump"])), "smooth_window": str(int(opts["window"]))}
+                try:
+                    cells[w] = np.asarray(sasl.decode(raw[w], prob[w], pf, out["fps"], settings, model), dtype=np.int32)
+                except sasl.Error as e:
+                    raise EvalError(str(e)) from None
+            else:  # an older build: the reference implementation here
+                cells[w] = decode(dec, raw[w], prob[w], pf, grid, out["fps"], opts["sigma"], opts["window"],
+                                  opts["jump"])
         decoded[dec] = cells
     if item["labels"] is None:
         out.update(frame=pf, face=used[pf], pred=decoded, labelled=False)

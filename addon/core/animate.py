@@ -89,6 +89,9 @@ def apply_result(context, settings, result, video):
     summary.faces = int(result["face_found"].sum())
     summary.held = int(result.get("frames_with_held_face", 0))
     summary.warnings = "\n".join(result.get("warnings", []))
+    summary.decoder = str(result.get("decoder", "none"))
+    summary.decoded_changes = sum(int(result[f"{w}_cell"][i] != result[f"svm_{w}_cell"][i])
+                                  for i in processed for w in ("right", "left")) if "svm_right_cell" in result else 0
     summary.fps = result["frame_count"] / max(result["seconds"], 1e-9)
     summary.video = os.path.basename(video)
     if frames:

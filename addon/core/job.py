@@ -31,7 +31,8 @@ class AnalysisJob:
     def _work(self):
         i = self.inputs
         try:
-            self.result = bridge.analyse(i.video, i.model, i.params, i.preset, i.backend, progress=self._progress)
+            self.result = bridge.analyse(i.video, i.model, i.params, i.preset, i.backend, progress=self._progress,
+                                         decoder=getattr(i, "decoder", None))
         except BaseException as e:  # handed to the main thread, reported there
             self.error = e
 

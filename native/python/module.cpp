@@ -194,6 +194,8 @@ PYBIND11_MODULE(_core, m) {
   m.def("decoder_param_table", [] { return table_to_python(decoder_param_table()); },
         "The temporal decoder's parameters (analyse's decoder dict), in the same form as param_table");
   m.def("decoder_defaults", [] { return to_map(DecoderParams{}); }, "The decoder parameters' defaults (as text)");
+  m.def("decoder_params", [](const std::map<std::string, std::string>& values) { return to_map(decoder_from_map(values)); },
+        py::arg("values"), "Checks decoder parameter values (raises Error); returns all of them, defaults filled in");
   m.def("preset_params", [](const std::string& preset) { return to_map(ExtractionParams::for_preset(parse_preset(preset))); },
         py::arg("preset") = "default", "Parameter values (as text) of a preset");
 

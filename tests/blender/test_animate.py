@@ -100,6 +100,25 @@ for obj in (right, left):
     check(len([fc for fc in curves if fc.data_path == "location"]) == 3, f"{obj.name}: duplicated curves")
 check(common.sub(addon, "core.keyframes").key_count(right) == n, "key_count disagrees")
 
+# With the Viterbi decoder (the panel's Temporal decoder): the keys sit on the decoder's cells, the
+# result says what it changed.
+check(s.decoder.decoder == "none", f"the decoder's default is {s.decoder.decoder}")
+s.decoder.decoder = "viterbi"
+s.decoder.viterbi_sigma = 1.5
+ret = bpy.ops.sasl.animate()
+check(ret == {'FINISHED'}, f"animate with the viterbi decoder returned {ret}")
+dec = bridge.analyse(video, model, properties.param_values(s.params), s.preset, "cpu",
+                     decoder={"decoder": "viterbi", "viterbi_sigma": "1.5"})
+check(np.array_equal(dec["svm_right_cell"], ref["right_cell"]), "the decoded result lost the SVMs' own cells")
+changes = sum(int(dec[f"{w}_cell"][i] != ref[f"{w}_cell"][i]) for i in processed for w in ("right", "left"))
+check(changes > 0, "the viterbi decoder changed no cell of the test clip")
+check(s.result.decoder == "viterbi" and s.result.decoded_changes == changes,
+      f"result: decoder {s.result.decoder}, changes {s.result.decoded_changes}, want {changes}")
+check_keys(right, "R", dec["right_cell"], 'LINEAR')
+check_keys(left, "L", dec["left_cell"], 'LINEAR')
+s.decoder.decoder = "none"
+print(f"viterbi decoder: keys on its cells, {changes} of {2 * n} wrist cells changed")
+
 # Clear animation removes the keys.
 check(bpy.ops.sasl.clear_animation() == {'FINISHED'}, "clear_animation failed")
 check(not common.location_curves(addon, right) and not common.location_curves(addon, left), "keys left after clear")
