@@ -3,7 +3,7 @@
     blender -b --factory-startup -P addon/headless.py -- animate VIDEO... --out DIR
             [--model M] [--render] [--backend cpu|cuda] [--preset default|mod|orig] [--set NAME=VALUE]...
             [--interpolation BEZIER|LINEAR|CONSTANT] [--summary-dir DIR]
-            [--decoder none|viterbi|smooth] [--decoder-set NAME=VALUE]...
+            [--decoder none|viterbi|posterior|smooth] [--decoder-set NAME=VALUE]...
 
 Per video: DIR/<stem>.blend (our avatar, keyed), DIR/<stem>.csv (PRED.csv columns) and with
 --render DIR/<stem>.mp4 (input left, avatar right, the video's frame rate). One summary line per
@@ -56,10 +56,10 @@ def parse(argv):
     a.add_argument("--jobs", type=int, default=1, help="with --devices: videos in flight per device (default 1)")
     a.add_argument("--preset", default="", help="default, mod or orig (default: the model's)")
     a.add_argument("--set", action="append", default=[], metavar="NAME=VALUE")
-    a.add_argument("--decoder", default="none", choices=["none", "viterbi", "smooth"],
+    a.add_argument("--decoder", default="none", choices=["none", "viterbi", "posterior", "smooth"],
                    help="temporal decoder over each video's cells (default none: the SVMs' own, the thesis's)")
     a.add_argument("--decoder-set", action="append", default=[], metavar="NAME=VALUE",
-                   help="a decoder parameter: viterbi_sigma, viterbi_jump, smooth_window")
+                   help="a decoder parameter: prior_sigma, prior_jump, smooth_window")
     a.add_argument("--interpolation", default="BEZIER", choices=["BEZIER", "LINEAR", "CONSTANT"])
     a.add_argument("--summary-dir", default="",
                    help="also write each video's result as DIR/<stem>.json, after its outputs are in place")

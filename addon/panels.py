@@ -115,11 +115,12 @@ class SASL_PT_decoder(SidebarPanel, bpy.types.Panel):
             col.label(text="Needs the native module", icon='ERROR')
             return
         col.prop(d, "decoder")
-        # Only the chosen decoder's own parameters (their names start with it).
+        # Only the chosen decoder's own parameters: the motion prior's, or the majority window.
+        prefix = {"viterbi": "prior_", "posterior": "prior_", "smooth": "smooth_"}.get(d.decoder)
         for p in properties.DECODER_TABLE:
-            if p["name"] != "decoder" and p["name"].startswith(d.decoder + "_"):
+            if prefix and p["name"].startswith(prefix):
                 col.prop(d, p["name"])
-        if d.decoder == "viterbi":
+        if d.decoder in ("viterbi", "posterior"):
             col.label(text="Needs a model with probabilities (the bundled one has them)", icon='INFO')
 
 

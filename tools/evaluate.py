@@ -8,7 +8,7 @@
 
 Options: --split test|train|all (corpus folders only; default test, the held-out subjects),
 --subjects s02,s09, --signs Wide,Bye,Free, --limit N (videos), --backend cpu|cuda, --jobs N,
---set NAME=VALUE (extraction parameter), --decoder none,viterbi,smooth, --sigma S, --smooth-window W,
+--set NAME=VALUE (extraction parameter), --decoder none,viterbi,posterior,smooth, --sigma S, --smooth-window W,
 --montage N (frames), --seed N (montage sampling), --report DIR, --quiet.
 
 Per video and preset the video goes through sasl.analyse (the same pipeline as `sasl predict`).
@@ -43,7 +43,7 @@ PROG = "evaluate"
 SIGN_ORDER = ("Away", "Bye", "Cracker", "Curtains", "Dress", "Eat", "Left", "Light", "Love", "Right", "Run", "We",
               "Why", "Wide", "Free")
 WRISTS = ("right", "left")
-DECODERS = ("none", "viterbi", "smooth")
+DECODERS = ("none", "viterbi", "posterior", "smooth")
 UNLABELLED_SPLIT = "-"
 
 
@@ -180,6 +180,41 @@ def viterbi(prob, frames=None, grid=None, sigma=1.0, fps=15.0, jump=0.01, floor=
     return path + 1
 
 
+def posterior(prob, frames=None, grid=None, sigma=1.0, fps=15.0, jump=0.01, floor=1e-6):
+    """Each frame's most likely cell given the whole sequence (forward-backward) under viterbi()'s
+    model: the same transitions and emissions, decoded per frame instead of as one path. Forward and
+    backward are normalised at every step. Returns (T,) cells 1..C."""
+    prob = np.asarray(prob, dtype=np.float64)
+    if prob.ndim != 2 or prob.shape[0] == 0:
+        return np.zeros(0, dtype=np.int32)
+    T, C = prob.shape
+    grid = grid or Grid()
+    if grid.cells != C:
+        raise EvalError(f"posterior: {C} probability columns but the grid has {grid.cells} cells")
+    frames = np.arange(T) if frames is None else np.asarray(frames)
+    d2 = grid.squared_distances().astype(np.float64)
+    cache = {}
+
+    def transitions(step):
+        if step not in cache:
+            s = sigma * max(step, 1) * 15.0 / float(fps or 15.0)
+            g = np.exp(-d2 / (2 * s * s))
+            cache[step] = (1 - jump) * g / g.sum(axis=1, keepdims=True) + jump / C
+        return cache[step]
+
+    e = np.maximum(prob, floor)
+    alpha = np.zeros((T, C))
+    alpha[0] = e[0] / e[0].sum()
+    for t in range(1, T):
+        a = (alpha[t - 1] @ transitions(int(frames[t] - frames[t - 1]))) * e[t]
+        alpha[t] = a / a.sum()
+    beta = np.full((T, C), 1.0 / C)
+    for t in range(T - 1, 0, -1):
+        b = transitions(int(frames[t] - frames[t - 1])) @ (e[t] * beta[t])
+        beta[t - 1] = b / b.sum()
+    return np.argmax(alpha * beta, axis=1).astype(np.int32) + 1
+
+
 def smooth_holds(cells, frames=None, window=5):
     """A majority filter that keeps holds: each processed frame takes the cell that a strict
     majority of the window (window processed frames centred on it, within window video frames)
@@ -205,6 +240,8 @@ def decode(decoder, cells, prob, frames, grid, fps, sigma, window, jump=0.01):
         return np.asarray(cells, dtype=np.int32)
     if decoder == "viterbi":
         return viterbi(prob, frames, grid, sigma=sigma, fps=fps, jump=jump)
+    if decoder == "posterior":
+        return posterior(prob, frames, grid, sigma=sigma, fps=fps, jump=jump)
     if decoder == "smooth":
         return smooth_holds(cells, frames, window)
     raise EvalError(f"unknown decoder '{decoder}' (choose from {', '.join(DECODERS)})")
@@ -498,11 +535,11 @@ def evaluate_video(sasl, item, preset, model, model_preset, opts):
     for dec in opts["decoders"]:
         cells = {}
         for w in WRISTS:
-            if dec == "viterbi" and prob[w] is None:
+            if dec in ("viterbi", "posterior") and prob[w] is None:
                 raise EvalError("the module returned no per-cell probabilities; the Viterbi decoder needs them")
             if hasattr(sasl, "decode"):  # the core's decoder, as `sasl predict --decoder` and the add-on run it
-                settings = {"decoder": dec, "viterbi_sigma": repr(float(opts["sigma"])),
-                            "viterbi_jump": repr(float(opts["jump"])), "smooth_window": str(int(opts["window"]))}
+                settings = {"decoder": dec, "prior_sigma": repr(float(opts["sigma"])),
+                            "prior_jump": repr(float(opts["jump"])), "smooth_window": str(int(opts["window"]))}
                 try:
                     cells[w] = np.asarray(sasl.decode(raw[w], prob[w], pf, out["fps"], settings, model), dtype=np.int32)
                 except sasl.Error as e:
@@ -1030,7 +1067,7 @@ def build_parser():
     p.add_argument("--backend", default="cpu", help="cpu or cuda")
     p.add_argument("--jobs", type=int, default=0, help="videos analysed at once (threads; default: CPUs)")
     p.add_argument("--set", action="append", metavar="NAME=VALUE", help="an extraction parameter (repeatable)")
-    p.add_argument("--decoder", default="none", help="none, viterbi, smooth, comma-separated (default none)")
+    p.add_argument("--decoder", default="none", help="none, viterbi, posterior, smooth, comma-separated (default none)")
     p.add_argument("--sigma", type=float, default=1.0, help="Viterbi motion prior: cells per 1/15 s (default 1)")
     p.add_argument("--jump", type=float, default=0.01, help="Viterbi: probability of a jump to any cell (default 0.01)")
     p.add_argument("--smooth-window", type=int, default=5,

@@ -48,7 +48,7 @@ commands:
                                  one SVM's cross-validated search over C and gamma, grid.py's
                                  jobs, folds and choice (faster: the kernel shared per gamma)
   predict VIDEO --model MODEL --out PRED.csv
-                                 predict the wrist cells of every frame; --decoder viterbi|smooth
+                                 predict the wrist cells of every frame; --decoder viterbi|...
                                  decodes them over the video (see predict options)
   batch VIDEO... --model MODEL --out-dir DIR
                                  predict many videos (DIR/<name>.csv each) on every GPU or core:
@@ -70,13 +70,15 @@ common options:
   --quiet                        no summary or progress
 
 predict and batch options:
-  --decoder none|viterbi|smooth  how each frame's cells are chosen (default none: each frame's SVM
+  --decoder none|viterbi|posterior|smooth
+                                 how each frame's cells are chosen (default none: each frame's SVM
                                  answer, the thesis's method); viterbi: the most likely path through
-                                 the SVMs' probabilities under a motion prior (needs a model with
-                                 probabilities, as the bundled one); smooth: a majority filter that
-                                 keeps holds. With a decoder PRED.csv also has the SVMs' own cells
-                                 (svm_right_cell, svm_left_cell)
-  --decoder-set NAME=VALUE       a decoder parameter (repeatable): viterbi_sigma, viterbi_jump,
+                                 the SVMs' probabilities under a motion prior; posterior: each
+                                 frame's most likely cell given the whole video under that prior
+                                 (both need a model with probabilities, as the bundled one);
+                                 smooth: a majority filter that keeps holds. With a decoder PRED.csv
+                                 also has the SVMs' own cells (svm_right_cell, svm_left_cell)
+  --decoder-set NAME=VALUE       a decoder parameter (repeatable): prior_sigma, prior_jump,
                                  smooth_window (see `sasl params`)
 
 batch options:

@@ -338,7 +338,8 @@ PYBIND11_MODULE(_core, m) {
         if (d.decoder == DecoderKind::Smooth) {
           out = smooth_cells(c, f, d.smooth_window);
         } else {
-          if (prob.is_none()) throw Error("decode: the viterbi decoder needs the per-cell probabilities");
+          if (prob.is_none())
+            throw Error(std::string("decode: the ") + decoder_name(d.decoder) + " decoder needs the per-cell probabilities");
           auto p = py::array_t<double, py::array::c_style | py::array::forcecast>::ensure(prob);
           if (!p || p.ndim() != 2 || static_cast<size_t>(p.shape(0)) != T || p.shape(1) != grid.cell_count())
             throw Error("decode: prob must be a (frames, " + std::to_string(grid.cell_count()) + ") array");
@@ -349,14 +350,15 @@ PYBIND11_MODULE(_core, m) {
             ptrs[t] = &rows[t];
           }
           py::gil_scoped_release release;
-          out = viterbi_cells(ptrs, f, grid, fps, d.viterbi_sigma, d.viterbi_jump);
+          out = d.decoder == DecoderKind::Viterbi ? viterbi_cells(ptrs, f, grid, fps, d.prior_sigma, d.prior_jump)
+                                                  : posterior_cells(ptrs, f, grid, fps, d.prior_sigma, d.prior_jump);
         }
         return py::array_t<int32_t>(static_cast<py::ssize_t>(out.size()), out.data());
       },
       py::arg("cells"), py::arg("prob"), py::arg("frames"), py::arg("fps") = 15.0,
       py::arg("decoder") = std::map<std::string, std::string>{{"decoder", "viterbi"}}, py::arg("model") = nullptr,
       "One wrist's cells of a video's processed frames (in order; frames: their frame numbers) decoded "
-      "as analyse's decoder does: prob (frames, cells) is needed by viterbi, cells by smooth. The grid is "
+      "as analyse's decoder does: prob (frames, cells) is needed by viterbi and posterior, cells by smooth. The grid is "
       "the model's, or the default one. Returns the decoded cells (int32).");
 
   m.def("cell_centre", [](int cell, std::tuple<double, double, double, double> face) {

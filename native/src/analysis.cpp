@@ -94,12 +94,14 @@ AnalysisResult analyse_video(const std::string& path, const ExtractionParams& pa
   }
 
   // Viterbi decodes the whole video once it is classified: it keeps every frame's probabilities until then.
-  const bool decoder_needs_probabilities = classifier && options.decoder.decoder == DecoderKind::Viterbi;
+  const bool decoder_needs_probabilities = classifier && (options.decoder.decoder == DecoderKind::Viterbi ||
+                                                          options.decoder.decoder == DecoderKind::Posterior);
+  const std::string decoder = decoder_name(options.decoder.decoder);
   if (decoder_needs_probabilities && !model->has_probabilities())
-    throw Error("the viterbi decoder needs the SVMs' per-cell probabilities, and this model was trained without "
-                "them (sasl train without --no-probability), or use the smooth decoder");
+    throw Error("the " + decoder + " decoder needs the SVMs' per-cell probabilities, and this model was trained "
+                "without them (train it without --no-probability, or use the smooth decoder)");
   if (decoder_needs_probabilities && !options.with_probabilities)
-    throw Error("the viterbi decoder needs the SVMs' probabilities (with_probabilities is off)");
+    throw Error("the " + decoder + " decoder needs the SVMs' probabilities (with_probabilities is off)");
   auto drop_probabilities = [](FramePrediction& f) {
     std::vector<double>().swap(f.cells.right_prob);
     std::vector<double>().swap(f.cells.left_prob);

@@ -104,11 +104,11 @@ check(common.sub(addon, "core.keyframes").key_count(right) == n, "key_count disa
 # result says what it changed.
 check(s.decoder.decoder == "none", f"the decoder's default is {s.decoder.decoder}")
 s.decoder.decoder = "viterbi"
-s.decoder.viterbi_sigma = 1.5
+s.decoder.prior_sigma = 1.5
 ret = bpy.ops.sasl.animate()
 check(ret == {'FINISHED'}, f"animate with the viterbi decoder returned {ret}")
 dec = bridge.analyse(video, model, properties.param_values(s.params), s.preset, "cpu",
-                     decoder={"decoder": "viterbi", "viterbi_sigma": "1.5"})
+                     decoder={"decoder": "viterbi", "prior_sigma": "1.5"})
 check(np.array_equal(dec["svm_right_cell"], ref["right_cell"]), "the decoded result lost the SVMs' own cells")
 changes = sum(int(dec[f"{w}_cell"][i] != ref[f"{w}_cell"][i]) for i in processed for w in ("right", "left"))
 check(changes > 0, "the viterbi decoder changed no cell of the test clip")

@@ -1,4 +1,4 @@
-// The temporal decoders (native/src/decoder.cpp): what each is for, on made-up sequences whose
+// The temporal decoders (native/src/decoder.cpp: viterbi, posterior, smooth): what each is for, on made-up sequences whose
 // answer is known, their parameters, and analyse_video with a decoder on the bundled clip and
 // model (the decoder's cells are those of viterbi_cells over the same probabilities, the SVMs' own
 // cells are kept). tests/python/test_decoder.py compares both with the Python reference of
@@ -105,6 +105,30 @@ TEST(Decoder, ViterbiRefusesInputThatDoesNotFit) {
   EXPECT_NO_THROW(viterbi_cells(rows, {0, 1}, kGrid, 0, 1, 0.01));       // unknown fps: the thesis's 15
 }
 
+TEST(Decoder, PosteriorRemovesAnExcursionAndFollowsAMove) {
+  const int hold = cell_at(5, 6), far = cell_at(12, 1);
+  std::vector<std::vector<double>> rows(11, peaked(hold));
+  rows[5] = peaked(far, 0.6);
+  std::vector<const std::vector<double>*> ptrs;
+  for (const auto& r : rows) ptrs.push_back(&r);
+  EXPECT_EQ(posterior_cells(ptrs, iota_frames(rows.size()), kGrid, 15, 1, 0.01), std::vector<int>(11, hold));
+
+  std::vector<std::vector<double>> moving;
+  std::vector<int> expected;
+  for (int col = 1; col <= 10; ++col) moving.push_back(peaked(cell_at(col, 4))), expected.push_back(cell_at(col, 4));
+  ptrs.clear();
+  for (const auto& r : moving) ptrs.push_back(&r);
+  EXPECT_EQ(posterior_cells(ptrs, iota_frames(moving.size()), kGrid, 15, 1, 0.01), expected);
+  // A frame the SVM cannot decide (flat probabilities) between two sure ones takes their cell.
+  std::vector<std::vector<double>> unsure = {peaked(hold, 0.9), std::vector<double>(kGrid.cell_count(), 1.0 / 168),
+                                             peaked(hold, 0.9)};
+  ptrs.clear();
+  for (const auto& r : unsure) ptrs.push_back(&r);
+  EXPECT_EQ(posterior_cells(ptrs, {0, 1, 2}, kGrid, 15, 1, 0.01), std::vector<int>(3, hold));
+  EXPECT_THROW(posterior_cells(ptrs, {0, 1}, kGrid, 15, 1, 0.01), Error);
+  EXPECT_THROW(posterior_cells(ptrs, {0, 1, 2}, kGrid, 15, 1, 1.0), Error);
+}
+
 TEST(Decoder, SmoothKeepsHoldsAndMotion) {
   // An isolated flip inside a hold goes; a steady move (no majority anywhere) stays as it was.
   std::vector<int> hold = {7, 7, 7, 40, 7, 7, 7};
@@ -123,21 +147,21 @@ TEST(Decoder, ParametersRoundTripAndAreChecked) {
   DecoderParams d;
   EXPECT_EQ(d.decoder, DecoderKind::None);
   set_decoder_param(d, "decoder", "viterbi");
-  set_decoder_param(d, "viterbi_sigma", "1.5");
-  set_decoder_param(d, "viterbi_jump", "0.02");
+  set_decoder_param(d, "prior_sigma", "1.5");
+  set_decoder_param(d, "prior_jump", "0.02");
   set_decoder_param(d, "smooth_window", "7");
   const auto map = to_map(d);
   EXPECT_EQ(map.at("decoder"), "viterbi");
-  EXPECT_EQ(map.at("viterbi_sigma"), "1.5");
-  EXPECT_EQ(map.at("viterbi_jump"), "0.02");
+  EXPECT_EQ(map.at("prior_sigma"), "1.5");
+  EXPECT_EQ(map.at("prior_jump"), "0.02");
   EXPECT_EQ(map.at("smooth_window"), "7");
   const DecoderParams back = decoder_from_map(map);
   EXPECT_EQ(back.decoder, DecoderKind::Viterbi);
-  EXPECT_DOUBLE_EQ(back.viterbi_sigma, 1.5);
+  EXPECT_DOUBLE_EQ(back.prior_sigma, 1.5);
   EXPECT_EQ(decoder_param_table().size(), map.size());
   EXPECT_THROW(set_decoder_param(d, "decoder", "kalman"), Error);
-  EXPECT_THROW(set_decoder_param(d, "viterbi_sigma", "0"), Error);
-  EXPECT_THROW(set_decoder_param(d, "viterbi_jump", "1"), Error);
+  EXPECT_THROW(set_decoder_param(d, "prior_sigma", "0"), Error);
+  EXPECT_THROW(set_decoder_param(d, "prior_jump", "1"), Error);
   EXPECT_THROW(set_decoder_param(d, "smooth_window", "4.5"), Error);
   EXPECT_THROW(set_decoder_param(d, "window", "5"), Error);
 }
@@ -168,6 +192,10 @@ TEST(Decoder, DecodeResultKeepsTheSvmCells) {
   for (const auto& f : r.frames)
     if (f.features.processed) EXPECT_EQ(f.cells.left_cell, hold);
 
+  AnalysisResult post = smooth;
+  decode_result(post, kGrid, DecoderParams{DecoderKind::Posterior});
+  EXPECT_EQ(post.frames[5].cells.right_cell, hold);
+  EXPECT_EQ(post.frames[5].svm_right_cell, far);
   decode_result(smooth, kGrid, DecoderParams{DecoderKind::Smooth});
   EXPECT_EQ(smooth.frames[5].cells.right_cell, hold);
   EXPECT_EQ(smooth.frames[5].svm_right_cell, far);
@@ -175,6 +203,7 @@ TEST(Decoder, DecodeResultKeepsTheSvmCells) {
   // Without probabilities (a model trained without them) viterbi cannot run, smooth can.
   for (auto& f : smooth.frames) f.cells.right_prob.clear(), f.cells.left_prob.clear();
   EXPECT_THROW(decode_result(smooth, kGrid, DecoderParams{DecoderKind::Viterbi}), Error);
+  EXPECT_THROW(decode_result(smooth, kGrid, DecoderParams{DecoderKind::Posterior}), Error);
   EXPECT_NO_THROW(decode_result(smooth, kGrid, DecoderParams{DecoderKind::Smooth}));
 }
 

@@ -216,21 +216,21 @@ def test_headless_with_a_decoder(tmp_path):
         pytest.skip("avatar/build_avatar.py not written yet (headless.py builds our avatar)")
     good = real_clip(SHORT_CLIP)
     out = tmp_path / "out"
-    r, log = headless("animate", good, "--out", out, "--decoder", "viterbi", "--decoder-set", "viterbi_sigma=1.5")
+    r, log = headless("animate", good, "--out", out, "--decoder", "viterbi", "--decoder-set", "prior_sigma=1.5")
     assert r.returncode == 0, log[-3000:]
     csv_path = out / (good.stem + ".csv")
     predicted = tmp_path / "predict.csv"
     run_sasl("predict", good, "--model", ROOT / "models" / "default.saslmodel", "--out", predicted, "--decoder", "viterbi",
-             "--decoder-set", "viterbi_sigma=1.5", "--quiet")
+             "--decoder-set", "prior_sigma=1.5", "--quiet")
     assert csv_path.read_text() == predicted.read_text()
     header = csv_path.read_text().splitlines()[0].split(",")
     assert header[-2:] == ["svm_right_cell", "svm_left_cell"]
     processed = sum(1 for row in csv_path.read_text().splitlines()[1:] if row.split(",")[6] == "1")
     check = run_blender(SCRIPTS / "check_blend_keys.py", csv_path, blend=out / (good.stem + ".blend"))
     assert f"KEYS {processed} {processed} PROCESSED {processed}" in check, check[-3000:]
-    for args, message in [(["--decoder-set", "viterbi_jump=3"], "viterbi_jump: 3 is outside 0..0.999"),
+    for args, message in [(["--decoder-set", "prior_jump=3"], "prior_jump: 3 is outside 0..0.999"),
                           (["--decoder-set", "sigma=1"], "unknown decoder parameter 'sigma'"),
-                          (["--decoder-set", "viterbi_sigma"], "--decoder-set needs NAME=VALUE")]:
+                          (["--decoder-set", "prior_sigma"], "--decoder-set needs NAME=VALUE")]:
         r, log = headless("animate", good, "--out", tmp_path / "bad", *args)
         assert r.returncode == 1 and r.stderr.strip().splitlines()[-1].startswith("headless: ") and message in r.stderr, \
             log[-3000:]

@@ -17,7 +17,7 @@ MODEL = ROOT / "models" / "default.saslmodel"
 
 
 def settings(decoder, sigma=1.0, jump=0.01, window=5):
-    return {"decoder": decoder, "viterbi_sigma": repr(sigma), "viterbi_jump": repr(jump), "smooth_window": str(window)}
+    return {"decoder": decoder, "prior_sigma": repr(sigma), "prior_jump": repr(jump), "smooth_window": str(window)}
 
 
 def test_same_cells_as_the_reference_on_random_sequences(core):
@@ -32,6 +32,9 @@ def test_same_cells_as_the_reference_on_random_sequences(core):
         ref = evaluate.viterbi(prob, frames, sigma=sigma, fps=fps, jump=jump)
         ours = core.decode(np.zeros(T, np.int32), prob, frames, fps, settings("viterbi", sigma, jump))
         np.testing.assert_array_equal(ours, ref, err_msg=f"viterbi, trial {trial}")
+        ours = core.decode(np.zeros(T, np.int32), prob, frames, fps, settings("posterior", sigma, jump))
+        np.testing.assert_array_equal(ours, evaluate.posterior(prob, frames, sigma=sigma, fps=fps, jump=jump),
+                                      err_msg=f"posterior, trial {trial}")
         cells = rng.integers(1, 169, size=T).astype(np.int32)
         cells[rng.random(T) < 0.5] = 40  # holds for the majority filter to find
         for window in (3, 5, 9):
@@ -49,7 +52,7 @@ def test_analyse_with_a_decoder(core):
     np.testing.assert_array_equal(plain["svm_right_cell"], plain["right_cell"])
     processed = np.flatnonzero(plain["processed"])
     assert len(processed) > 20
-    for name in ("viterbi", "smooth"):
+    for name in ("viterbi", "posterior", "smooth"):
         r = core.analyse(str(DEMO), model, decoder={"decoder": name})
         assert r["decoder"] == name
         changed = 0
@@ -63,10 +66,10 @@ def test_analyse_with_a_decoder(core):
         assert changed > 0, name  # the demo clip has frames a decoder changes
     with pytest.raises(core.Error, match="unknown decoder 'kalman'"):
         core.analyse(str(DEMO), model, decoder={"decoder": "kalman"})
-    with pytest.raises(core.Error, match="viterbi_jump"):
-        core.analyse(str(DEMO), model, decoder={"decoder": "viterbi", "viterbi_jump": "1.5"})
+    with pytest.raises(core.Error, match="prior_jump"):
+        core.analyse(str(DEMO), model, decoder={"decoder": "viterbi", "prior_jump": "1.5"})
     names = [p["name"] for p in core.decoder_param_table()]
-    assert names == ["decoder", "viterbi_sigma", "viterbi_jump", "smooth_window"]
+    assert names == ["decoder", "prior_sigma", "prior_jump", "smooth_window"]
     assert core.decoder_defaults()["decoder"] == "none"
 
 
@@ -79,12 +82,12 @@ def test_predict_with_a_decoder(core, tmp_path):
     none_csv, vit_csv = tmp_path / "none.csv", tmp_path / "viterbi.csv"
     run_sasl("predict", DEMO, "--model", MODEL, "--out", none_csv, "--quiet")
     run_sasl("predict", DEMO, "--model", MODEL, "--out", vit_csv, "--decoder", "viterbi", "--decoder-set",
-             "viterbi_sigma=1.5", "--quiet")
+             "prior_sigma=1.5", "--quiet")
     plain, vit = read_csv(none_csv), read_csv(vit_csv)
     assert "svm_right_cell" not in plain[0]
     assert len(plain) == len(vit)
     model = core.Model.load(str(MODEL))
-    r = core.analyse(str(DEMO), model, decoder={"decoder": "viterbi", "viterbi_sigma": "1.5"})
+    r = core.analyse(str(DEMO), model, decoder={"decoder": "viterbi", "prior_sigma": "1.5"})
     for i, (p, v) in enumerate(zip(plain, vit)):
         assert v["svm_right_cell"] == p["right_cell"] and v["svm_left_cell"] == p["left_cell"], i
         if v["processed"] == "1":
@@ -94,7 +97,7 @@ def test_predict_with_a_decoder(core, tmp_path):
 def test_bad_decoder_settings_are_refused(sasl_bin, tmp_path):
     out = tmp_path / "p.csv"
     for args, rc, message in [(["--decoder", "kalman"], 1, "unknown decoder 'kalman'"),
-                              (["--decoder-set", "viterbi_sigma"], 2, "--decoder-set needs NAME=VALUE"),
+                              (["--decoder-set", "prior_sigma"], 2, "--decoder-set needs NAME=VALUE"),
                               (["--decoder-set", "window=5"], 1, "unknown decoder parameter 'window'"),
                               (["--decoder-set", "smooth_window=2"], 1, "smooth_window: 2 is outside 3..99")]:
         r = run_sasl("predict", DEMO, "--model", MODEL, "--out", out, *args, check=False)
