@@ -118,3 +118,10 @@ def test_viterbi_needs_a_model_with_probabilities(sasl_bin, tmp_path):
     assert not out.exists()
     run_sasl("predict", video, "--model", small, "--out", out, "--decoder", "smooth", "--quiet")
     assert "svm_right_cell" in read_csv(out)[0]
+
+
+def test_batch_decodes_as_predict_does(sasl_bin, tmp_path):
+    single = tmp_path / "single.csv"
+    run_sasl("predict", DEMO, "--model", MODEL, "--out", single, "--decoder", "posterior", "--quiet")
+    run_sasl("batch", DEMO, "--model", MODEL, "--out-dir", tmp_path / "batch", "--decoder", "posterior", "--quiet")
+    assert (tmp_path / "batch" / "demo_signer.csv").read_text() == single.read_text()
