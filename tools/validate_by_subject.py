@@ -14,6 +14,12 @@ pooled and averaged over signs. The best setting by exact cells, averaged over s
 
   /usr/bin/python3 tools/validate_by_subject.py out/corpus --validate s03,s08 \\
       --C 8,16,32,128 --log2g -9 [--log2g -10,-9] [--mirror both|on|off] [--features out/features]
+      [--every N] [--train-seeds 1,2] [--validate-seeds 1]
+
+--train-seeds and --validate-seeds pick the corpus's repetitions (its `seed` column) to train and to
+validate on, so that more repetitions can be compared on the same validation videos; --every N
+trains on every Nth labelled frame of each video (`sasl train --every`), to compare more
+repetitions at the same number of frames.
 
 Needs build/bin/sasl (or $SASL_BIN), the module (build/python or $SASL_BUILD_DIR) and the
 features of the training videos (tools/make_default_model.sh extracts them, or this tool does
@@ -58,8 +64,9 @@ def features_for(sasl_bin, item, featdir, preset):
     return path
 
 
-def train(sasl_bin, pairs, C, gamma, mirror, out):
-    cmd = [sasl_bin, "train", "--out", out, "--C", repr(C), "--gamma", repr(gamma), "--no-probability", "--quiet"]
+def train(sasl_bin, pairs, C, gamma, mirror, out, every=1):
+    cmd = [sasl_bin, "train", "--out", out, "--C", repr(C), "--gamma", repr(gamma), "--no-probability", "--quiet",
+           "--every", str(every)]
     for feat, labels in pairs:
         cmd += ["--data", feat, labels]
     if mirror:
@@ -102,7 +109,12 @@ def run(argv=None):
     ap.add_argument("--features", default=os.path.join(ROOT, "out", "features"),
                     help="folder of <preset>/<video>.saslfeat (default out/features)")
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--every", type=int, default=1, help="train on every Nth labelled frame of each video (default 1)")
+    ap.add_argument("--train-seeds", default="", help="repetitions (the corpus's seed column) to train on (default all)")
+    ap.add_argument("--validate-seeds", default="", help="repetitions to validate on (default all)")
     args = ap.parse_args(argv)
+    if args.every < 1:
+        raise ValidateError("--every must be 1 or more")
     sasl_bin = os.environ.get("SASL_BIN", os.path.join(ROOT, "build", "bin", "sasl"))
     if not os.access(sasl_bin, os.X_OK):
         raise ValidateError(f"'{sasl_bin}' not found: build first (README) or set SASL_BIN")
@@ -114,8 +126,15 @@ def run(argv=None):
         raise ValidateError(f"--validate must name training subjects of the corpus ({', '.join(sorted(subjects))})")
     if held == subjects:
         raise ValidateError("--validate holds out every training subject: nothing left to train on")
-    fit = [i for i in items if i["subject"] not in held]
-    check = [i for i in items if i["subject"] in held]
+    def of_seeds(chosen, text, what):
+        seeds = set(ev.parse_list(text))
+        out = [i for i in chosen if not seeds or str(i["seed"]) in seeds]
+        if not out:
+            raise ValidateError(f"{what} {text}: no such videos in the corpus")
+        return out
+
+    fit = of_seeds([i for i in items if i["subject"] not in held], args.train_seeds, "--train-seeds")
+    check = of_seeds([i for i in items if i["subject"] in held], args.validate_seeds, "--validate-seeds")
     for i in items:
         i["label_rows"] = ev.read_labels(i["labels"])
     featdir = os.path.join(args.features, args.preset)
@@ -123,13 +142,16 @@ def run(argv=None):
     pairs = [(features_for(sasl_bin, i, featdir, args.preset), i["labels"]) for i in fit]
     mirrors = {"on": [True], "off": [False], "both": [False, True]}[args.mirror]
     settings = list(itertools.product(mirrors, parse_numbers(args.C, "--C"), parse_numbers(args.log2g, "--log2g")))
-    print(f"{PROG}: training on {len(fit)} videos of {', '.join(sorted(subjects - held))}; "
+    n = args.every
+    suffix = "th" if 10 <= n % 100 <= 20 else {1: "st", 2: "nd", 3: "rd"}.get(n % 10, "th")
+    frames = "every frame" if n == 1 else f"every {n}{suffix} frame"
+    print(f"{PROG}: training on {len(fit)} videos of {', '.join(sorted(subjects - held))} ({frames}); "
           f"validating on {len(check)} videos of {', '.join(sorted(held))}; {len(settings)} settings", file=sys.stderr)
     rows = []
     with tempfile.TemporaryDirectory(prefix="sasl_validate_") as tmp:
         for n, (mirror, C, log2g) in enumerate(settings, start=1):
             model = os.path.join(tmp, "model.saslmodel")
-            train(sasl_bin, pairs, C, 2.0 ** log2g, mirror, model)
+            train(sasl_bin, pairs, C, 2.0 ** log2g, mirror, model, args.every)
             s = score(sasl, check, model, args.jobs)
             s.update(mirror=mirror, C=C, log2g=log2g, size_mb=os.path.getsize(model) / 1e6)
             rows.append(s)

@@ -137,7 +137,9 @@ class CellModel {
       const cv::Point a = cell_col_row(grid, i + 1);
       for (int j = 0; j < C_; ++j) {
         const cv::Point b = cell_col_row(grid, j + 1);
-        d2_[static_cast<size_t>(i) * C_ + j] = double(a.x - b.x) * (a.x - b.x) + double(a.y - b.y) * (a.y - b.y);
+        const int d2 = (a.x - b.x) * (a.x - b.x) + (a.y - b.y) * (a.y - b.y);
+        d2_[static_cast<size_t>(i) * C_ + j] = d2;
+        max_d2_ = std::max(max_d2_, d2);
       }
     }
   }
@@ -153,12 +155,15 @@ class CellModel {
     auto [it, fresh] = cache.try_emplace(gap);
     if (fresh) {
       const double s = sigma_ * std::max(gap, 1) * kThesisFps / rate_;
+      // Squared distances are whole numbers of cells up to max_d2_: one exp per value, not per pair.
+      std::vector<double> gauss(static_cast<size_t>(max_d2_) + 1);
+      for (int v = 0; v <= max_d2_; ++v) gauss[v] = std::exp(-static_cast<double>(v) / (2 * s * s));
       std::vector<double>& a = it->second;
       a.resize(d2_.size());
       for (int i = 0; i < C_; ++i) {
         double* row = &a[static_cast<size_t>(i) * C_];
         double sum = 0;
-        for (int j = 0; j < C_; ++j) sum += row[j] = std::exp(-d2_[static_cast<size_t>(i) * C_ + j] / (2 * s * s));
+        for (int j = 0; j < C_; ++j) sum += row[j] = gauss[static_cast<size_t>(d2_[static_cast<size_t>(i) * C_ + j])];
         for (int j = 0; j < C_; ++j) {
           const double p = (1 - jump_) * row[j] / sum + jump_ / C_;
           row[j] = log_domain ? std::log(std::max(p, 1e-300)) : p;
@@ -173,7 +178,8 @@ class CellModel {
   const std::vector<int>& frames_;
   const int C_;
   const double sigma_, jump_, rate_;
-  std::vector<double> d2_;
+  std::vector<int> d2_;  // squared distance between cell centres, in cells, i * C + j
+  int max_d2_ = 0;
   std::map<int, std::vector<double>> by_gap_, log_by_gap_;
 };
 
@@ -191,16 +197,21 @@ std::vector<int> viterbi_cells(const std::vector<const std::vector<double>*>& pr
   for (size_t t = 1; t < T; ++t) {
     const std::vector<double>& a = m.transitions(m.gap(t), true);
     int* from = &back[t * C];
-    for (int j = 0; j < C; ++j) {
-      double best = -std::numeric_limits<double>::infinity();
-      int arg = 0;
-      for (int i = 0; i < C; ++i) {
-        const double v = delta[i] + a[static_cast<size_t>(i) * C + j];
-        if (v > best) best = v, arg = i;  // the first of equals, as NumPy's argmax
+    // Row by row (contiguous, so the compiler vectorises it): for every j the best i so far; the
+    // strict > keeps the first of equals, as NumPy's argmax does.
+    std::fill(next.begin(), next.end(), -std::numeric_limits<double>::infinity());
+    std::fill(from, from + C, 0);
+    for (int i = 0; i < C; ++i) {
+      const double d = delta[i];
+      const double* row = &a[static_cast<size_t>(i) * C];
+      for (int j = 0; j < C; ++j) {
+        const double v = d + row[j];
+        const bool better = v > next[j];
+        next[j] = better ? v : next[j];
+        from[j] = better ? i : from[j];
       }
-      from[j] = arg;
-      next[j] = best + std::log(m.emission(t, j));
     }
+    for (int j = 0; j < C; ++j) next[j] += std::log(m.emission(t, j));
     delta.swap(next);
   }
   std::vector<int> path(T);

@@ -41,7 +41,7 @@ def test_settings_are_trained_on_the_rest_and_scored_on_the_held_out_training_su
     r = run_tool(corpus, "--validate", "s03", "--C", "4,64", "--log2g", "-9", "--mirror", "both",
                  "--features", tmp_path / "features", "--jobs", "2")
     assert r.returncode == 0, r.stderr
-    assert "training on 2 videos of s01; validating on 1 videos of s03; 4 settings" in r.stderr
+    assert "training on 2 videos of s01 (every frame); validating on 1 videos of s03; 4 settings" in r.stderr
     rows = [line for line in r.stdout.splitlines() if line.startswith("| o")]
     assert len(rows) == 4, r.stdout
     assert sum("**best**" in line for line in rows) == 1
@@ -49,6 +49,10 @@ def test_settings_are_trained_on_the_rest_and_scored_on_the_held_out_training_su
         cells = [c.strip().replace(" **best**", "") for c in line.strip("|").split("|")]
         exact, within = float(cells[3]), float(cells[4])
         assert 0 <= exact <= within <= 100
+    # Every 2nd frame of the seed-1 videos: fewer frames, the same validation videos.
+    r = run_tool(corpus, "--validate", "s03", "--C", "4", "--mirror", "off", "--every", "2", "--train-seeds", "1",
+                 "--validate-seeds", "1", "--features", tmp_path / "features", "--jobs", "2")
+    assert r.returncode == 0 and "(every 2nd frame)" in r.stderr, r.stderr
     # The features of the training subjects' videos were extracted once, and only theirs.
     assert sorted(os.listdir(tmp_path / "features" / "default")) == ["s01_Bye_1.saslfeat", "s01_Eat_1.saslfeat"]
 
@@ -58,6 +62,8 @@ def test_bad_requests_give_one_line_and_exit_code_1(tmp_path):
     for args, match in (((corpus, "--validate", "s02"), "must name training subjects"),
                         ((corpus, "--validate", "s01,s03"), "nothing left to train on"),
                         ((corpus, "--validate", "s03", "--C", "x"), "not a comma-separated list"),
+                        ((corpus, "--validate", "s03", "--train-seeds", "2"), "--train-seeds 2: no such videos"),
+                        ((corpus, "--validate", "s03", "--every", "0"), "--every must be 1 or more"),
                         ((tmp_path / "nowhere", "--validate", "s03"), "not found")):
         r = run_tool(*args)
         assert r.returncode == 1, (args, r.stderr)
