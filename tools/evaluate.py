@@ -132,6 +132,46 @@ class Grid:
 # The reference implementations of the core's decoders (native/src/decoder.cpp), which evaluation
 # uses when the module has them; tests/python/test_decoder.py checks that both give the same cells.
 
+class MotionPrior:
+    """Transition probabilities between cells for a gap of `step` frames, cached per step: a Gaussian
+    in the distance between cell centres, s = sigma * step * 15 / fps, normalised per row, mixed with
+    a jump to any cell."""
+
+    def __init__(self, grid, sigma, fps, jump):
+        self.d2 = grid.squared_distances().astype(np.float64)
+        self.sigma, self.fps, self.jump, self.C = sigma, float(fps or 15.0), jump, grid.cells
+        self.cache, self.log_cache = {}, {}
+
+    def transitions(self, step):
+        if step not in self.cache:
+            s = self.sigma * max(step, 1) * 15.0 / self.fps
+            g = np.exp(-self.d2 / (2 * s * s))
+            self.cache[step] = (1 - self.jump) * g / g.sum(axis=1, keepdims=True) + self.jump / self.C
+        return self.cache[step]
+
+    def log_transitions(self, step):
+        if step not in self.log_cache:
+            self.log_cache[step] = np.log(np.maximum(self.transitions(step), 1e-300))
+        return self.log_cache[step]
+
+
+def hmm_inputs(who, prob, frames, grid, sigma, fps, jump):
+    """The probabilistic decoders' checked inputs: (prob as float64, frame numbers, MotionPrior), the
+    prior None for an empty sequence."""
+    prob = np.asarray(prob, dtype=np.float64)
+    if prob.ndim != 2 or prob.shape[0] == 0:
+        return prob, frames, None
+    grid = grid or Grid()
+    if grid.cells != prob.shape[1]:
+        raise EvalError(f"{who}: {prob.shape[1]} probability columns but the grid has {grid.cells} cells")
+    if not sigma > 0:
+        raise EvalError("--sigma must be more than 0")
+    if not 0 <= jump < 1:
+        raise EvalError("--jump must be in [0, 1)")
+    frames = np.arange(prob.shape[0]) if frames is None else np.asarray(frames)
+    return prob, frames, MotionPrior(grid, sigma, fps, jump)
+
+
 def viterbi(prob, frames=None, grid=None, sigma=1.0, fps=15.0, jump=0.01, floor=1e-6):
     """Most likely cell sequence given per-frame cell probabilities and a motion prior.
 
@@ -142,28 +182,11 @@ def viterbi(prob, frames=None, grid=None, sigma=1.0, fps=15.0, jump=0.01, floor=
     normalised over j, mixed with a jump to any cell: A(i, j) = (1 - jump) g(i, j) / sum_j g(i, j)
     + jump / C, so a fast real move costs a bounded amount. Emissions: log max(p, floor) (the
     SVM's probabilities taken as scaled likelihoods); uniform start. Returns (T,) cells 1..C."""
-    prob = np.asarray(prob, dtype=np.float64)
-    if prob.ndim != 2 or prob.shape[0] == 0:
+    prob, frames, prior = hmm_inputs("viterbi", prob, frames, grid, sigma, fps, jump)
+    if prior is None:
         return np.zeros(0, dtype=np.int32)
     T, C = prob.shape
-    grid = grid or Grid()
-    if grid.cells != C:
-        raise EvalError(f"viterbi: {C} probability columns but the grid has {grid.cells} cells")
-    if not sigma > 0:
-        raise EvalError("--sigma must be more than 0")
-    if not 0 <= jump < 1:
-        raise EvalError("--jump must be in [0, 1)")
-    frames = np.arange(T) if frames is None else np.asarray(frames)
-    d2 = grid.squared_distances().astype(np.float64)
-    cache = {}
-
-    def log_transitions(step):
-        if step not in cache:
-            s = sigma * max(step, 1) * 15.0 / float(fps or 15.0)
-            g = np.exp(-d2 / (2 * s * s))
-            a = (1 - jump) * g / g.sum(axis=1, keepdims=True) + jump / C
-            cache[step] = np.log(np.maximum(a, 1e-300))
-        return cache[step]
+    log_transitions = prior.log_transitions
 
     logp = np.log(np.maximum(prob, floor))
     delta = logp[0].copy()
@@ -184,23 +207,11 @@ def posterior(prob, frames=None, grid=None, sigma=1.0, fps=15.0, jump=0.01, floo
     """Each frame's most likely cell given the whole sequence (forward-backward) under viterbi()'s
     model: the same transitions and emissions, decoded per frame instead of as one path. Forward and
     backward are normalised at every step. Returns (T,) cells 1..C."""
-    prob = np.asarray(prob, dtype=np.float64)
-    if prob.ndim != 2 or prob.shape[0] == 0:
+    prob, frames, prior = hmm_inputs("posterior", prob, frames, grid, sigma, fps, jump)
+    if prior is None:
         return np.zeros(0, dtype=np.int32)
     T, C = prob.shape
-    grid = grid or Grid()
-    if grid.cells != C:
-        raise EvalError(f"posterior: {C} probability columns but the grid has {grid.cells} cells")
-    frames = np.arange(T) if frames is None else np.asarray(frames)
-    d2 = grid.squared_distances().astype(np.float64)
-    cache = {}
-
-    def transitions(step):
-        if step not in cache:
-            s = sigma * max(step, 1) * 15.0 / float(fps or 15.0)
-            g = np.exp(-d2 / (2 * s * s))
-            cache[step] = (1 - jump) * g / g.sum(axis=1, keepdims=True) + jump / C
-        return cache[step]
+    transitions = prior.transitions
 
     e = np.maximum(prob, floor)
     alpha = np.zeros((T, C))

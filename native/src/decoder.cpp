@@ -27,19 +27,6 @@ std::string shortest(double v) {
   return buf;
 }
 
-double parse_number(const ParamInfo& info, const std::string& text) {
-  char* end = nullptr;
-  const double v = std::strtod(text.c_str(), &end);
-  if (text.empty() || *end != '\0' || !std::isfinite(v))
-    throw Error(std::string("parameter ") + info.name + ": '" + text + "' is not a number");
-  if (v < info.min || v > info.max)
-    throw Error(std::string("parameter ") + info.name + ": " + text + " is outside " + shortest(info.min) + ".." +
-                shortest(info.max));
-  if (info.kind == ParamKind::Int && v != std::floor(v))
-    throw Error(std::string("parameter ") + info.name + ": '" + text + "' is not an integer");
-  return v;
-}
-
 const ParamInfo& find_info(const std::string& name) {
   for (const ParamInfo& p : decoder_param_table())
     if (name == p.name) return p;
@@ -102,9 +89,9 @@ std::map<std::string, std::string> to_map(const DecoderParams& d) {
 void set_decoder_param(DecoderParams& d, const std::string& name, const std::string& value) {
   const ParamInfo& info = find_info(name);
   if (name == "decoder") d.decoder = parse_decoder(value);
-  else if (name == "prior_sigma") d.prior_sigma = parse_number(info, value);
-  else if (name == "prior_jump") d.prior_jump = parse_number(info, value);
-  else if (name == "smooth_window") d.smooth_window = static_cast<int>(parse_number(info, value));
+  else if (name == "prior_sigma") d.prior_sigma = parse_param_number(info, value);
+  else if (name == "prior_jump") d.prior_jump = parse_param_number(info, value);
+  else if (name == "smooth_window") d.smooth_window = static_cast<int>(parse_param_number(info, value));
   else if (value == "true" || value == "1" || value == "on") d.mirror_average = true;
   else if (value == "false" || value == "0" || value == "off") d.mirror_average = false;
   else throw Error("parameter " + name + ": '" + value + "' is not true/false");

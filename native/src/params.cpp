@@ -126,20 +126,22 @@ std::string format_double(double v) {
   return s.str();
 }
 
-double parse_number(const Entry& e, const std::string& text) {
+double parse_number(const Entry& e, const std::string& text) { return parse_param_number(e.info, text); }
+
+}  // namespace
+
+double parse_param_number(const ParamInfo& info, const std::string& text) {
   char* end = nullptr;
   double v = std::strtod(text.c_str(), &end);
   if (text.empty() || *end != '\0' || !std::isfinite(v))
-    throw Error(std::string("parameter ") + e.info.name + ": '" + text + "' is not a number");
-  if (v < e.info.min || v > e.info.max)
-    throw Error(std::string("parameter ") + e.info.name + ": " + text + " is outside " +
-                format_double(e.info.min) + ".." + format_double(e.info.max));
-  if (e.info.kind == ParamKind::Int && v != std::floor(v))
-    throw Error(std::string("parameter ") + e.info.name + ": '" + text + "' is not an integer");
+    throw Error(std::string("parameter ") + info.name + ": '" + text + "' is not a number");
+  if (v < info.min || v > info.max)
+    throw Error(std::string("parameter ") + info.name + ": " + text + " is outside " + format_double(info.min) + ".." +
+                format_double(info.max));
+  if (info.kind == ParamKind::Int && v != std::floor(v))
+    throw Error(std::string("parameter ") + info.name + ": '" + text + "' is not an integer");
   return v;
 }
-
-}  // namespace
 
 const std::vector<ParamInfo>& param_table() {
   static const std::vector<ParamInfo> infos = [] {

@@ -88,6 +88,8 @@ struct ParamInfo {
 };
 
 const std::vector<ParamInfo>& param_table();
+// A numeric value of a table's parameter, checked against its range and kind (sasl::Error naming it).
+double parse_param_number(const ParamInfo& info, const std::string& text);
 
 // Values as text, keyed by ParamInfo::name ("true"/"false", integers, floats, enum names).
 std::map<std::string, std::string> to_map(const ExtractionParams& p);
