@@ -116,14 +116,11 @@ class SASL_PT_decoder(SidebarPanel, bpy.types.Panel):
             return
         col.prop(d, "decoder")
         # Only the chosen decoder's own parameters: the motion prior's, or the majority window.
-        # Other parameters (mirror_average) apply to every decoder.
         prefix = {"viterbi": "prior_", "posterior": "prior_", "smooth": "smooth_"}.get(d.decoder)
         for p in properties.DECODER_TABLE:
-            name = p["name"]
-            own = name.startswith(("prior_", "smooth_"))
-            if name != "decoder" and (not own or (prefix and name.startswith(prefix))):
-                col.prop(d, name)
-        if d.decoder in ("viterbi", "posterior") or d.mirror_average:
+            if prefix and p["name"].startswith(prefix):
+                col.prop(d, p["name"])
+        if d.decoder in ("viterbi", "posterior"):
             col.label(text="Needs a model with probabilities (the bundled one has them)", icon='INFO')
 
 

@@ -527,8 +527,7 @@ def evaluate_video(sasl, item, preset, model, model_preset, opts):
     grid = Grid.of_model(model)
     try:
         r = sasl.analyse(item["video"], model, preset="" if preset == model_preset else preset,
-                         params=opts["params"], backend=opts["backend"],
-                         decoder={"mirror_average": "true"} if opts.get("mirror_average") else {})
+                         params=opts["params"], backend=opts["backend"])
     except sasl.Error as e:
         raise EvalError(f"{item['video']}: {e}") from None
     n = int(r["frame_count"])
@@ -1082,9 +1081,6 @@ def build_parser():
     p.add_argument("--decoder", default="none", help="none, viterbi, posterior, smooth, comma-separated (default none)")
     p.add_argument("--sigma", type=float, default=1.0, help="Viterbi motion prior: cells per 1/15 s (default 1)")
     p.add_argument("--jump", type=float, default=0.01, help="Viterbi: probability of a jump to any cell (default 0.01)")
-    p.add_argument("--mirror-average", action="store_true",
-                   help="classify each frame also in a mirror and average the two views (sasl predict "
-                        "--decoder-set mirror_average=true); the decoders then work on the averaged probabilities")
     p.add_argument("--smooth-window", type=int, default=5,
                    help="smooth decoder: window in processed frames (default 5)")
     p.add_argument("--montage", type=int, default=16, help="frames in the montage (default 16; 0: none)")
@@ -1143,7 +1139,7 @@ def run(argv=None):
             log(args, f"note: model '{path}' was trained with preset '{m.preset}'; evaluating it under '{p}' "
                       f"with that preset's extraction parameters")
     opts = {"params": params, "backend": args.backend, "decoders": decoders, "sigma": args.sigma,
-            "window": args.smooth_window, "jump": args.jump, "mirror_average": args.mirror_average}
+            "window": args.smooth_window, "jump": args.jump}
     if args.report:
         os.makedirs(args.report, exist_ok=True)
     jobs = args.jobs if args.jobs > 0 else (os.cpu_count() or 1)
@@ -1183,8 +1179,7 @@ def run(argv=None):
               "params": params, "split": args.split if len(args.inputs) == 1 else "n/a",
               "configs": [cfg_name(c) for c in configs], "labelled": labelled}
     md = [f"# Accuracy report\n", f"`{report['command']}`\n",
-          f"Created {report['created']}, sasl {report['sasl_version']}, backend {args.backend}"
-          f"{', each frame also classified in a mirror (mirror_average)' if args.mirror_average else ''}. "
+          f"Created {report['created']}, sasl {report['sasl_version']}, backend {args.backend}. "
           f"Models: " + "; ".join(f"{p}: `{path}` (trained with preset {m.preset})" for p, path, m in models) + ".\n"]
     files = {}
     if labelled:

@@ -64,10 +64,9 @@ def features_for(sasl_bin, item, featdir, preset):
     return path
 
 
-def train(sasl_bin, pairs, C, gamma, mirror, out, every=1, probability=False):
-    cmd = [sasl_bin, "train", "--out", out, "--C", repr(C), "--gamma", repr(gamma), "--quiet", "--every", str(every)]
-    if not probability:
-        cmd.append("--no-probability")
+def train(sasl_bin, pairs, C, gamma, mirror, out, every=1):
+    cmd = [sasl_bin, "train", "--out", out, "--C", repr(C), "--gamma", repr(gamma), "--no-probability", "--quiet",
+           "--every", str(every)]
     for feat, labels in pairs:
         cmd += ["--data", feat, labels]
     if mirror:
@@ -77,12 +76,11 @@ def train(sasl_bin, pairs, C, gamma, mirror, out, every=1, probability=False):
         raise ValidateError(f"sasl train failed: {r.stderr.strip()}")
 
 
-def score(sasl, items, model_path, jobs, mirror_average=False):
+def score(sasl, items, model_path, jobs):
     """Exact and within-one shares (mean of the two wrists), pooled and averaged over signs."""
     model = sasl.Model.load(model_path)
     grid = ev.Grid.of_model(model)
-    opts = dict(params={}, backend="cpu", decoders=["none"], sigma=1.0, window=5, jump=0.01,
-                mirror_average=mirror_average)
+    opts = dict(params={}, backend="cpu", decoders=["none"], sigma=1.0, window=5, jump=0.01)
     from concurrent.futures import ThreadPoolExecutor  # the module releases the GIL
     with ThreadPoolExecutor(jobs) as pool:
         results = list(pool.map(lambda it: ev.evaluate_video(sasl, it, model.preset, model, model.preset, opts), items))
@@ -114,9 +112,6 @@ def run(argv=None):
     ap.add_argument("--every", type=int, default=1, help="train on every Nth labelled frame of each video (default 1)")
     ap.add_argument("--train-seeds", default="", help="repetitions (the corpus's seed column) to train on (default all)")
     ap.add_argument("--validate-seeds", default="", help="repetitions to validate on (default all)")
-    ap.add_argument("--mirror-average", choices=("on", "off", "both"), default="off",
-                    help="score with each frame also classified in a mirror (the models are then trained with "
-                         "probabilities, which takes several times longer); both: each model scored both ways")
     args = ap.parse_args(argv)
     if args.every < 1:
         raise ValidateError("--every must be 1 or more")
@@ -156,25 +151,21 @@ def run(argv=None):
     with tempfile.TemporaryDirectory(prefix="sasl_validate_") as tmp:
         for n, (mirror, C, log2g) in enumerate(settings, start=1):
             model = os.path.join(tmp, "model.saslmodel")
-            averages = {"on": [True], "off": [False], "both": [False, True]}[args.mirror_average]
-            train(sasl_bin, pairs, C, 2.0 ** log2g, mirror, model, args.every, probability=args.mirror_average != "off")
-            for average in averages:
-                s = score(sasl, check, model, args.jobs, average)
-                s.update(mirror=mirror, C=C, log2g=log2g, size_mb=os.path.getsize(model) / 1e6, average=average)
-                rows.append(s)
-                print(f"[{n}/{len(settings)}] mirror {'on' if mirror else 'off'}, C={C:g}, log2 gamma={log2g:g}"
-                      f"{', mirror average' if average else ''}: exact {s['exact_signs']:.1f} %, within one "
-                      f"{s['within1_signs']:.1f} % (mean over signs)", file=sys.stderr)
+            train(sasl_bin, pairs, C, 2.0 ** log2g, mirror, model, args.every)
+            s = score(sasl, check, model, args.jobs)
+            s.update(mirror=mirror, C=C, log2g=log2g, size_mb=os.path.getsize(model) / 1e6)
+            rows.append(s)
+            print(f"[{n}/{len(settings)}] mirror {'on' if mirror else 'off'}, C={C:g}, log2 gamma={log2g:g}: "
+                  f"exact {s['exact_signs']:.1f} %, within one {s['within1_signs']:.1f} % (mean over signs)",
+                  file=sys.stderr)
     best = max(range(len(rows)), key=lambda k: rows[k]["exact_signs"])
     print(f"Validation subjects {', '.join(sorted(held))} ({rows[0]['frames']} processed labelled frames), "
           f"models trained on {', '.join(sorted(subjects - held))}:\n")
-    print("| mirror | C | log2 gamma | mirror average | exact % (signs) | ±1 % (signs) | exact % (pooled) | ±1 % (pooled) "
-          "| model MB |")
-    print("|---|---:|---:|---|---:|---:|---:|---:|---:|")
+    print("| mirror | C | log2 gamma | exact % (signs) | ±1 % (signs) | exact % (pooled) | ±1 % (pooled) | model MB |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
     for k, r in enumerate(rows):
         mark = " **best**" if k == best else ""
-        print(f"| {'on' if r['mirror'] else 'off'} | {r['C']:g} | {r['log2g']:g} | {'on' if r['average'] else 'off'} | "
-              f"{r['exact_signs']:.1f}{mark} | "
+        print(f"| {'on' if r['mirror'] else 'off'} | {r['C']:g} | {r['log2g']:g} | {r['exact_signs']:.1f}{mark} | "
               f"{r['within1_signs']:.1f} | {r['exact_pooled']:.1f} | {r['within1_pooled']:.1f} | {r['size_mb']:.0f} |")
     return 0
 

@@ -102,13 +102,6 @@ AnalysisResult analyse_video(const std::string& path, const ExtractionParams& pa
                 "without them (train it without --no-probability, or use the smooth decoder)");
   if (decoder_needs_probabilities && !options.with_probabilities)
     throw Error("the " + decoder + " decoder needs the SVMs' probabilities (with_probabilities is off)");
-  if (classifier && options.decoder.mirror_average) {
-    check_mirrorable(model->grid, model->extraction, "mirror_average");
-    if (!model->has_probabilities() || !options.with_probabilities)
-      throw Error("mirror_average needs the SVMs' per-cell probabilities, and this model was trained without them");
-    if (params.grid_features != model->extraction.grid_features)
-      throw Error("mirror_average needs features cut from the grid around the face (grid_features)");
-  }
   auto drop_probabilities = [](FramePrediction& f) {
     std::vector<double>().swap(f.cells.right_prob);
     std::vector<double>().swap(f.cells.left_prob);
@@ -134,10 +127,8 @@ AnalysisResult analyse_video(const std::string& path, const ExtractionParams& pa
       which.push_back(i);
     }
     if (which.empty()) return;
-    std::vector<WristPrediction> cells =
-        options.decoder.mirror_average
-            ? predict_with_mirror(*classifier, rows.data(), static_cast<int>(which.size()), model->grid, model->extraction)
-            : classifier->predict(rows.data(), static_cast<int>(which.size()), options.with_probabilities);
+    std::vector<WristPrediction> cells = classifier->predict(rows.data(), static_cast<int>(which.size()),
+                                                             options.with_probabilities);
     if (cells.size() != which.size()) throw Error("the classifier returned a wrong number of predictions");
     for (size_t k = 0; k < which.size(); ++k) batch_out[which[k]].cells = std::move(cells[k]);
     if (times) times->predicted_frames += static_cast<int64_t>(which.size());

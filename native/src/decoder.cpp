@@ -9,7 +9,6 @@
 
 #include "sasl/analysis.hpp"
 #include "sasl/error.hpp"
-#include "sasl/model.hpp"
 
 namespace sasl {
 
@@ -70,10 +69,6 @@ const std::vector<ParamInfo>& decoder_param_table() {
        "Viterbi and posterior: the chance, per step between processed frames, of a jump to any cell (bounds the cost of a fast real move)", 0, 0.999, nullptr},
       {"smooth_window", ParamKind::Int, "processed frames", "decoder",
        "Smooth: frames in the majority window centred on each frame", 3, 99, nullptr},
-      {"mirror_average", ParamKind::Bool, "", "decoder",
-       "Also classify each frame in a mirror (the features flipped, the wrists swapped) and average the two views' "
-       "cell probabilities; needs a model with probabilities and grid features (the bundled one); twice the SVM work",
-       0, 1, nullptr},
   };
   return table;
 }
@@ -82,8 +77,7 @@ std::map<std::string, std::string> to_map(const DecoderParams& d) {
   return {{"decoder", decoder_name(d.decoder)},
           {"prior_sigma", shortest(d.prior_sigma)},
           {"prior_jump", shortest(d.prior_jump)},
-          {"smooth_window", std::to_string(d.smooth_window)},
-          {"mirror_average", d.mirror_average ? "true" : "false"}};
+          {"smooth_window", std::to_string(d.smooth_window)}};
 }
 
 void set_decoder_param(DecoderParams& d, const std::string& name, const std::string& value) {
@@ -91,10 +85,7 @@ void set_decoder_param(DecoderParams& d, const std::string& name, const std::str
   if (name == "decoder") d.decoder = parse_decoder(value);
   else if (name == "prior_sigma") d.prior_sigma = parse_param_number(info, value);
   else if (name == "prior_jump") d.prior_jump = parse_param_number(info, value);
-  else if (name == "smooth_window") d.smooth_window = static_cast<int>(parse_param_number(info, value));
-  else if (value == "true" || value == "1" || value == "on") d.mirror_average = true;
-  else if (value == "false" || value == "0" || value == "off") d.mirror_average = false;
-  else throw Error("parameter " + name + ": '" + value + "' is not true/false");
+  else d.smooth_window = static_cast<int>(parse_param_number(info, value));
 }
 
 DecoderParams decoder_from_map(const std::map<std::string, std::string>& values) {
@@ -290,43 +281,6 @@ std::vector<int> smooth_cells(const std::vector<int>& cells, const std::vector<i
     for (const auto& [cell, n] : counts)
       if (n > most) best = cell, most = n;
     if (most > half) out[t] = best;
-  }
-  return out;
-}
-
-std::vector<WristPrediction> predict_with_mirror(Classifier& classifier, const float* rows, int n, const GridParams& grid,
-                                                 const ExtractionParams& params) {
-  check_mirrorable(grid, params, "mirror_average");
-  const size_t size = static_cast<size_t>(params.feature_width) * params.feature_height;
-  std::vector<float> flipped;
-  flipped.reserve(size * static_cast<size_t>(n));
-  for (int k = 0; k < n; ++k) {
-    const std::vector<float> m = mirrored_features(rows + size * static_cast<size_t>(k), params);
-    flipped.insert(flipped.end(), m.begin(), m.end());
-  }
-  std::vector<WristPrediction> out = classifier.predict(rows, n, true);
-  const std::vector<WristPrediction> mirror = classifier.predict(flipped.data(), n, true);
-  if (out.size() != static_cast<size_t>(n) || mirror.size() != static_cast<size_t>(n))
-    throw Error("the classifier returned a wrong number of predictions");
-  const int C = grid.cell_count();
-  std::vector<int> back(C);  // cell index c -> the index of its mirror image
-  for (int c = 0; c < C; ++c) back[c] = mirrored_cell(grid, c + 1) - 1;
-  auto average = [&](std::vector<double>& own, const std::vector<double>& other, int& cell, float& conf) {
-    if (static_cast<int>(own.size()) != C || static_cast<int>(other.size()) != C)
-      throw Error("mirror_average needs the SVMs' per-cell probabilities (a model trained with probabilities)");
-    int best = 0;
-    for (int c = 0; c < C; ++c) {
-      own[c] = 0.5 * (own[c] + other[back[c]]);
-      if (own[c] > own[best]) best = c;
-    }
-    cell = best + 1;
-    conf = static_cast<float>(own[best]);
-  };
-  for (int k = 0; k < n; ++k) {
-    WristPrediction& w = out[k];
-    // The mirror view's left wrist is this view's right one, at the mirrored cell.
-    average(w.right_prob, mirror[k].left_prob, w.right_cell, w.right_conf);
-    average(w.left_prob, mirror[k].right_prob, w.left_cell, w.left_conf);
   }
   return out;
 }

@@ -337,25 +337,13 @@ int mirrored_cell(const GridParams& grid, int cell) {
   return cr.y * grid.cols + (grid.cols - 1 - cr.x) + 1;
 }
 
-void check_mirrorable(const GridParams& grid, const ExtractionParams& params, const std::string& what) {
-  if (!params.grid_features)
-    throw Error(what + " needs features cut from the grid around the face (grid_features, the default preset's); "
-                "these were extracted with grid_features=false, where the face is not at the features' centre");
-  if (std::abs(2 * grid.origin_left - grid.cols) > 1e-9)
-    throw Error(what + " needs a grid centred on the face (origin_left = cols / 2)");
-}
-
-std::vector<float> mirrored_features(const float* row, const ExtractionParams& params) {
-  const int w = params.feature_width, h = params.feature_height;
-  std::vector<float> out(static_cast<size_t>(w) * h);
-  for (int r = 0; r < h; ++r)
-    for (int c = 0; c < w; ++c) out[static_cast<size_t>(r) * w + c] = row[static_cast<size_t>(r) * w + (w - 1 - c)];
-  return out;
-}
-
 std::vector<TrainingSample> mirrored_samples(const std::vector<TrainingSample>& samples, const GridParams& grid,
                                              const ExtractionParams& params) {
-  check_mirrorable(grid, params, "mirroring");
+  if (!params.grid_features)
+    throw Error("mirroring needs features cut from the grid around the face (grid_features, the default preset's); "
+                "these were extracted with grid_features=false, where the face is not at the features' centre");
+  if (std::abs(2 * grid.origin_left - grid.cols) > 1e-9)
+    throw Error("mirroring needs a grid centred on the face (origin_left = cols / 2)");
   const int w = params.feature_width, h = params.feature_height;
   std::vector<TrainingSample> out;
   out.reserve(samples.size());
@@ -364,7 +352,9 @@ std::vector<TrainingSample> mirrored_samples(const std::vector<TrainingSample>& 
       throw Error("a training sample has " + std::to_string(s.features.size()) + " features, not " +
                   std::to_string(w) + " x " + std::to_string(h));
     TrainingSample m;
-    m.features = mirrored_features(s.features.data(), params);
+    m.features.resize(s.features.size());
+    for (int r = 0; r < h; ++r)
+      for (int c = 0; c < w; ++c) m.features[r * w + c] = s.features[r * w + (w - 1 - c)];
     m.right_cell = mirrored_cell(grid, s.left_cell);
     m.left_cell = mirrored_cell(grid, s.right_cell);
     out.push_back(std::move(m));

@@ -6,7 +6,6 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
-#include <numeric>
 #include <string>
 #include <vector>
 
@@ -252,44 +251,4 @@ TEST(Decoder, AnalyseVideoDecodesTheSvmProbabilities) {
   AnalysisOptions no_prob = with;
   no_prob.with_probabilities = false;
   EXPECT_THROW(analyse_video(clip, params, &model, no_prob), Error);
-}
-
-TEST(Decoder, MirrorAverageIsExactlyMirrorSymmetric) {
-  // Averaging a frame's view with its mirror's makes the classifier mirror-equivariant: a flipped
-  // frame gets the mirror images of the original's cells, wrists swapped, on every row.
-  const WristModel model = WristModel::load(sasl_test::source_dir() + "/models/default.saslmodel");
-  const ExtractionParams& p = model.extraction;
-  ASSERT_TRUE(p.grid_features);
-  const size_t size = static_cast<size_t>(p.feature_width) * p.feature_height;
-  // Rows with hand-like blobs at varied places, not symmetric themselves.
-  const int n = 24;
-  std::vector<float> rows(size * n, 0.f), flipped;
-  for (int k = 0; k < n; ++k) {
-    const int cx = 3 + (k * 7) % (p.feature_width - 8), cy = 4 + (k * 5) % (p.feature_height - 8);
-    for (int y = cy; y < cy + 4; ++y)
-      for (int x = cx; x < cx + 3 + k % 3; ++x) rows[size * k + y * p.feature_width + x] = 1.f;
-    const int ox = (cx + 17) % (p.feature_width - 4);
-    for (int y = cy / 2; y < cy / 2 + 3; ++y) rows[size * k + y * p.feature_width + ox] = 0.6f;
-  }
-  for (int k = 0; k < n; ++k) {
-    const auto m = mirrored_features(&rows[size * k], p);
-    flipped.insert(flipped.end(), m.begin(), m.end());
-  }
-  const auto classifier = make_cpu_classifier(model);
-  const auto a = predict_with_mirror(*classifier, rows.data(), n, model.grid, p);
-  const auto b = predict_with_mirror(*classifier, flipped.data(), n, model.grid, p);
-  int differs_from_single_view = 0;
-  const auto single = classifier->predict(rows.data(), n, true);
-  for (int k = 0; k < n; ++k) {
-    EXPECT_EQ(b[k].right_cell, mirrored_cell(model.grid, a[k].left_cell)) << "row " << k;
-    EXPECT_EQ(b[k].left_cell, mirrored_cell(model.grid, a[k].right_cell)) << "row " << k;
-    EXPECT_FLOAT_EQ(b[k].right_conf, a[k].left_conf);
-    EXPECT_NEAR(std::accumulate(a[k].right_prob.begin(), a[k].right_prob.end(), 0.0), 1.0, 1e-6);
-    differs_from_single_view += (single[k].right_cell != a[k].right_cell) + (single[k].left_cell != a[k].left_cell);
-  }
-  std::printf("[decoder] mirror_average changed %d of %d wrist cells of these rows\n", differs_from_single_view, 2 * n);
-
-  ExtractionParams whole = p;
-  whole.grid_features = false;  // features of the whole frame: the face is not at their centre
-  EXPECT_THROW(predict_with_mirror(*classifier, rows.data(), n, model.grid, whole), Error);
 }

@@ -69,7 +69,7 @@ def test_analyse_with_a_decoder(core):
     with pytest.raises(core.Error, match="prior_jump"):
         core.analyse(str(DEMO), model, decoder={"decoder": "viterbi", "prior_jump": "1.5"})
     names = [p["name"] for p in core.decoder_param_table()]
-    assert names == ["decoder", "prior_sigma", "prior_jump", "smooth_window", "mirror_average"]
+    assert names == ["decoder", "prior_sigma", "prior_jump", "smooth_window"]
     assert core.decoder_defaults()["decoder"] == "none"
 
 
@@ -125,27 +125,3 @@ def test_batch_decodes_as_predict_does(sasl_bin, tmp_path):
     run_sasl("predict", DEMO, "--model", MODEL, "--out", single, "--decoder", "posterior", "--quiet")
     run_sasl("batch", DEMO, "--model", MODEL, "--out-dir", tmp_path / "batch", "--decoder", "posterior", "--quiet")
     assert (tmp_path / "batch" / "demo_signer.csv").read_text() == single.read_text()
-
-
-def test_mirror_average(core, tmp_path):
-    model = core.Model.load(str(MODEL))
-    plain = core.analyse(str(DEMO), model)
-    both = core.analyse(str(DEMO), model, decoder={"mirror_average": "true"})
-    processed = np.flatnonzero(plain["processed"])
-    for wrist in ("right", "left"):
-        prob = both[wrist + "_prob"][processed]
-        np.testing.assert_allclose(prob.sum(axis=1), 1.0, atol=1e-4)
-        # The cells are the averaged probabilities' most likely ones.
-        np.testing.assert_array_equal(both[wrist + "_cell"][processed], prob.argmax(axis=1) + 1)
-    changed = int((both["right_cell"] != plain["right_cell"]).sum() + (both["left_cell"] != plain["left_cell"]).sum())
-    assert 0 < changed < len(processed), changed
-    # With a temporal decoder on top, and through the CLI.
-    out = tmp_path / "p.csv"
-    run_sasl("predict", DEMO, "--model", MODEL, "--out", out, "--decoder", "viterbi", "--decoder-set",
-             "mirror_average=true", "--quiet")
-    r = core.analyse(str(DEMO), model, decoder={"decoder": "viterbi", "mirror_average": "true"})
-    rows = read_csv(out)
-    for i in processed:
-        assert int(rows[i]["right_cell"]) == r["right_cell"][i] and int(rows[i]["svm_left_cell"]) == r["svm_left_cell"][i]
-    with pytest.raises(core.Error, match="not true/false"):
-        core.analyse(str(DEMO), model, decoder={"mirror_average": "maybe"})

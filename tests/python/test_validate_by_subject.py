@@ -47,15 +47,12 @@ def test_settings_are_trained_on_the_rest_and_scored_on_the_held_out_training_su
     assert sum("**best**" in line for line in rows) == 1
     for line in rows:
         cells = [c.strip().replace(" **best**", "") for c in line.strip("|").split("|")]
-        exact, within = float(cells[4]), float(cells[5])
+        exact, within = float(cells[3]), float(cells[4])
         assert 0 <= exact <= within <= 100
     # Every 2nd frame of the seed-1 videos: fewer frames, the same validation videos.
-    # Each model scored also with every frame classified in a mirror (trained with probabilities for that).
-    r = run_tool(corpus, "--validate", "s03", "--C", "4", "--mirror", "on", "--every", "2", "--train-seeds", "1",
-                 "--validate-seeds", "1", "--mirror-average", "both", "--features", tmp_path / "features", "--jobs", "2")
+    r = run_tool(corpus, "--validate", "s03", "--C", "4", "--mirror", "off", "--every", "2", "--train-seeds", "1",
+                 "--validate-seeds", "1", "--features", tmp_path / "features", "--jobs", "2")
     assert r.returncode == 0 and "(every 2nd frame)" in r.stderr, r.stderr
-    rows = [line.split("|")[4].strip() for line in r.stdout.splitlines() if line.startswith("| on")]
-    assert rows == ["off", "on"], r.stdout
     # The features of the training subjects' videos were extracted once, and only theirs.
     assert sorted(os.listdir(tmp_path / "features" / "default")) == ["s01_Bye_1.saslfeat", "s01_Eat_1.saslfeat"]
 

@@ -118,11 +118,6 @@ std::vector<TrainingSample> mirrored_samples(const std::vector<TrainingSample>& 
                                              const ExtractionParams& params);
 // The cell's mirror image about the grid's vertical centre line (same row, column cols-1-col).
 int mirrored_cell(const GridParams& grid, int cell);
-// Throws sasl::Error unless features made with params can be mirrored exactly on this grid
-// (grid_features, the grid centred on the face); `what` names the use in the message.
-void check_mirrorable(const GridParams& grid, const ExtractionParams& params, const std::string& what);
-// One feature row (params' width x height) flipped left to right.
-std::vector<float> mirrored_features(const float* row, const ExtractionParams& params);
 
 // Atomic write helper: writes through fn to path + ".tmp-XXXX", then renames; removes on failure.
 void write_atomically(const std::string& path, const std::function<void(const std::string& tmp)>& fn);

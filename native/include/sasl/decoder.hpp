@@ -13,8 +13,6 @@
 namespace sasl {
 
 struct AnalysisResult;
-struct WristPrediction;
-class Classifier;
 
 enum class DecoderKind { None = 0, Viterbi = 1, Smooth = 2, Posterior = 3 };
 
@@ -23,7 +21,6 @@ struct DecoderParams {
   double prior_sigma = 1.0;  // viterbi, posterior: the motion prior's spread, cells per 1/15 s (scaled by the gap and fps)
   double prior_jump = 0.01;  // viterbi, posterior: probability per step of a jump to any cell, [0, 1)
   int smooth_window = 5;       // processed frames in the majority window
-  bool mirror_average = false; // each frame also classified in a mirror, the two views' probabilities averaged
 };
 
 const char* decoder_name(DecoderKind d);
@@ -57,14 +54,6 @@ std::vector<int> posterior_cells(const std::vector<const std::vector<double>*>& 
 // before and after it that are at most 2h video frames away; without such a majority (the hand is
 // moving) it keeps its own cell. Needs no probabilities.
 std::vector<int> smooth_cells(const std::vector<int>& cells, const std::vector<int>& frames, int window);
-
-// Each row classified as it is and in a mirror (the features flipped left to right, which a model
-// trained with mirror images, sasl train --mirror, has seen), the mirror view's wrists swapped and
-// its cells mirrored back; per cell the two views' probabilities are averaged and the most likely
-// cell is chosen (the first of equals). Needs probabilities and features cut from the grid around
-// the face (grid_features) on a grid centred on it: sasl::Error otherwise.
-std::vector<WristPrediction> predict_with_mirror(Classifier& classifier, const float* rows, int n, const GridParams& grid,
-                                                 const ExtractionParams& params);
 
 // Decodes both wrists of a result's processed frames in place: FramePrediction::cells becomes the
 // decoder's (confidence: the SVM's probability of that cell), svm_right_cell / svm_left_cell keep
