@@ -93,7 +93,8 @@ AnalysisResult analyse_video(const std::string& path, const ExtractionParams& pa
     timing->setup_seconds = (steady_now_ns() - setup_start - preload_ns) * 1e-9;
   }
 
-  // Viterbi decodes the whole video once it is classified: it keeps every frame's probabilities until then.
+  // Viterbi and posterior decode the whole video once it is classified, so every processed frame's
+  // probabilities are kept until then (2.7 KB a frame) even where keep_probabilities is off.
   const bool decoder_needs_probabilities = classifier && (options.decoder.decoder == DecoderKind::Viterbi ||
                                                           options.decoder.decoder == DecoderKind::Posterior);
   const std::string decoder = decoder_name(options.decoder.decoder);
