@@ -63,7 +63,8 @@ start=$(date +%s)
 export sasl featdir preset
 printf '%s\n' "$list" | cut -d' ' -f1 | xargs -P "$jobs" -I{} sh -c '
   f="$featdir/$(basename "{}" .mp4).saslfeat"
-  [ -s "$f" ] || "$sasl" extract "{}" --preset "$preset" --out "$f" --quiet || { echo "extract failed: {}" >&2; exit 255; }'
+  # Reused only when newer than its video (a video rendered again is extracted again).
+  { [ -s "$f" ] && [ "$f" -nt "{}" ]; } || "$sasl" extract "{}" --preset "$preset" --out "$f" --quiet || { echo "extract failed: {}" >&2; exit 255; }'
 extracted=$(date +%s)
 echo "make_default_model: features extracted in $((extracted - start)) s"
 

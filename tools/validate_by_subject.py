@@ -55,8 +55,10 @@ def parse_numbers(text, what):
 
 
 def features_for(sasl_bin, item, featdir, preset):
+    """The video's features, extracted unless a file newer than the video is there."""
     path = os.path.join(featdir, os.path.splitext(os.path.basename(item["video"]))[0] + ".saslfeat")
-    if not (os.path.isfile(path) and os.path.getsize(path) > 0):
+    if not (os.path.isfile(path) and os.path.getsize(path) > 0
+            and os.path.getmtime(path) > os.path.getmtime(item["video"])):
         r = subprocess.run([sasl_bin, "extract", item["video"], "--preset", preset, "--out", path, "--quiet"],
                            capture_output=True, text=True)
         if r.returncode != 0:
@@ -137,11 +139,12 @@ def run(argv=None):
     check = of_seeds([i for i in items if i["subject"] in held], args.validate_seeds, "--validate-seeds")
     for i in items:
         i["label_rows"] = ev.read_labels(i["labels"])
+    # Every argument is checked before the first extraction.
+    mirrors = {"on": [True], "off": [False], "both": [False, True]}[args.mirror]
+    settings = list(itertools.product(mirrors, parse_numbers(args.C, "--C"), parse_numbers(args.log2g, "--log2g")))
     featdir = os.path.join(args.features, args.preset)
     os.makedirs(featdir, exist_ok=True)
     pairs = [(features_for(sasl_bin, i, featdir, args.preset), i["labels"]) for i in fit]
-    mirrors = {"on": [True], "off": [False], "both": [False, True]}[args.mirror]
-    settings = list(itertools.product(mirrors, parse_numbers(args.C, "--C"), parse_numbers(args.log2g, "--log2g")))
     n = args.every
     suffix = "th" if 10 <= n % 100 <= 20 else {1: "st", 2: "nd", 3: "rd"}.get(n % 10, "th")
     frames = "every frame" if n == 1 else f"every {n}{suffix} frame"

@@ -65,7 +65,23 @@ def test_bad_requests_give_one_line_and_exit_code_1(tmp_path):
                         ((corpus, "--validate", "s03", "--train-seeds", "2"), "--train-seeds 2: no such videos"),
                         ((corpus, "--validate", "s03", "--every", "0"), "--every must be 1 or more"),
                         ((tmp_path / "nowhere", "--validate", "s03"), "not found")):
-        r = run_tool(*args)
+        # Features into the test's own folder: the default (the source tree's out/features) is the real
+        # corpus's cache, which these clips' names (s01_Bye_1, ...) would overwrite.
+        r = run_tool(*args, "--features", tmp_path / "features")
         assert r.returncode == 1, (args, r.stderr)
         lines = r.stderr.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("validate_by_subject: error:") and match in lines[0], r.stderr
+    # Every refusal comes before any extraction.
+    assert not (tmp_path / "features" / "default").exists() or not os.listdir(tmp_path / "features" / "default")
+
+
+def test_features_older_than_their_video_are_extracted_again(tmp_path):
+    corpus = make_corpus(tmp_path)
+    features = tmp_path / "features"
+    stale = features / "default" / "s01_Eat_1.saslfeat"
+    stale.parent.mkdir(parents=True)
+    stale.write_bytes(b"SASLFEAT 1\nnot what the video gives\n")
+    os.utime(stale, (1, 1))  # older than the video
+    r = run_tool(corpus, "--validate", "s03", "--C", "4", "--mirror", "off", "--features", features, "--jobs", "2")
+    assert r.returncode == 0, r.stderr
+    assert stale.stat().st_mtime > 1 and b"not what the video gives" not in stale.read_bytes()
