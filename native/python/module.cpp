@@ -333,25 +333,25 @@ PYBIND11_MODULE(_core, m) {
           throw Error("decode: cells and frames must be 1-D arrays of the same length");
         const auto T = static_cast<size_t>(cells.shape(0));
         std::vector<int> c(cells.data(), cells.data() + T), f(frames.data(), frames.data() + T);
-        if (d.decoder == DecoderKind::None) return py::array_t<int32_t>(static_cast<py::ssize_t>(T), c.data());
-        std::vector<int> out;
-        if (d.decoder == DecoderKind::Smooth) {
-          out = smooth_cells(c, f, d.smooth_window);
-        } else {
+        std::vector<std::vector<double>> rows;
+        std::vector<const std::vector<double>*> ptrs;
+        if (d.decoder == DecoderKind::Viterbi || d.decoder == DecoderKind::Posterior) {
           if (prob.is_none())
             throw Error(std::string("decode: the ") + decoder_name(d.decoder) + " decoder needs the per-cell probabilities");
           auto p = py::array_t<double, py::array::c_style | py::array::forcecast>::ensure(prob);
           if (!p || p.ndim() != 2 || static_cast<size_t>(p.shape(0)) != T || p.shape(1) != grid.cell_count())
             throw Error("decode: prob must be a (frames, " + std::to_string(grid.cell_count()) + ") array");
-          std::vector<std::vector<double>> rows(T);
-          std::vector<const std::vector<double>*> ptrs(T);
+          rows.resize(T);
+          ptrs.resize(T);
           for (size_t t = 0; t < T; ++t) {
             rows[t].assign(p.data(static_cast<py::ssize_t>(t), 0), p.data(static_cast<py::ssize_t>(t), 0) + grid.cell_count());
             ptrs[t] = &rows[t];
           }
+        }
+        std::vector<int> out;
+        {
           py::gil_scoped_release release;
-          out = d.decoder == DecoderKind::Viterbi ? viterbi_cells(ptrs, f, grid, fps, d.prior_sigma, d.prior_jump)
-                                                  : posterior_cells(ptrs, f, grid, fps, d.prior_sigma, d.prior_jump);
+          out = decode_cells(d, c, ptrs, f, grid, fps);
         }
         return py::array_t<int32_t>(static_cast<py::ssize_t>(out.size()), out.data());
       },

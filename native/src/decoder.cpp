@@ -285,6 +285,18 @@ std::vector<int> smooth_cells(const std::vector<int>& cells, const std::vector<i
   return out;
 }
 
+std::vector<int> decode_cells(const DecoderParams& params, const std::vector<int>& cells,
+                              const std::vector<const std::vector<double>*>& prob, const std::vector<int>& frames,
+                              const GridParams& grid, double fps) {
+  switch (params.decoder) {
+    case DecoderKind::None: return cells;
+    case DecoderKind::Smooth: return smooth_cells(cells, frames, params.smooth_window);
+    case DecoderKind::Viterbi: return viterbi_cells(prob, frames, grid, fps, params.prior_sigma, params.prior_jump);
+    case DecoderKind::Posterior: return posterior_cells(prob, frames, grid, fps, params.prior_sigma, params.prior_jump);
+  }
+  return cells;
+}
+
 void decode_result(AnalysisResult& result, const GridParams& grid, const DecoderParams& params) {
   std::vector<size_t> rows;
   std::vector<int> frames;
@@ -310,13 +322,11 @@ void decode_result(AnalysisResult& result, const GridParams& grid, const Decoder
         throw Error(std::string("the ") + decoder_name(params.decoder) + " decoder needs the SVMs' per-cell "
                     "probabilities: the model was trained without them (train with probabilities, or use the smooth "
                     "decoder)");
-      return params.decoder == DecoderKind::Viterbi
-                 ? viterbi_cells(prob, frames, grid, result.fps, params.prior_sigma, params.prior_jump)
-                 : posterior_cells(prob, frames, grid, result.fps, params.prior_sigma, params.prior_jump);
+      return decode_cells(params, {}, prob, frames, grid, result.fps);
     }
     std::vector<int> cells;
     for (size_t r : rows) cells.push_back(right ? result.frames[r].cells.right_cell : result.frames[r].cells.left_cell);
-    return smooth_cells(cells, frames, params.smooth_window);
+    return decode_cells(params, cells, {}, frames, grid, result.fps);
   };
   const std::vector<int> right = decode_wrist(true), left = decode_wrist(false);
   for (size_t k = 0; k < rows.size(); ++k) {

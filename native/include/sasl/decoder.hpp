@@ -55,6 +55,12 @@ std::vector<int> posterior_cells(const std::vector<const std::vector<double>*>& 
 // moving) it keeps its own cell. Needs no probabilities.
 std::vector<int> smooth_cells(const std::vector<int>& cells, const std::vector<int>& frames, int window);
 
+// One wrist's sequence decoded as `params` say: none returns cells, smooth works on cells, viterbi
+// and posterior on prob (the other may be empty). The one dispatch decode_result and the module use.
+std::vector<int> decode_cells(const DecoderParams& params, const std::vector<int>& cells,
+                              const std::vector<const std::vector<double>*>& prob, const std::vector<int>& frames,
+                              const GridParams& grid, double fps);
+
 // Decodes both wrists of a result's processed frames in place: FramePrediction::cells becomes the
 // decoder's (confidence: the SVM's probability of that cell), svm_right_cell / svm_left_cell keep
 // the SVMs' own. viterbi and posterior need the per-cell probabilities (a model trained with probabilities);
