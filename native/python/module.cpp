@@ -156,6 +156,11 @@ void set_error(PyObject* type, const std::string& what) {
 PYBIND11_MODULE(_core, m) {
   m.doc() = "sasl-avatar native core: video -> moving-skin features -> wrist grid cells";
   cv::utils::logging::setLogLevel(cv::utils::logging::LOG_LEVEL_SILENT);
+  // pybind11 looks numpy's C API up on the first array it makes, in a function-local static that
+  // imports numpy: made first by two threads at once (analyse from a thread pool), one holds the
+  // static's guard waiting for the GIL while the other holds the GIL waiting for the guard. Make
+  // the first array here, at import, where one thread runs.
+  (void)py::array_t<float>(0);
   static py::exception<Error> error(m, "Error");
   py::register_exception<Cancelled>(m, "Cancelled", error.ptr());
   py::register_exception_translator([](std::exception_ptr p) {

@@ -20,27 +20,22 @@ constexpr int kRowsPerPart = 8;
 
 }  // namespace
 
-FaceTracker::FaceTracker(const ExtractionParams& p, Cascade cascade) : p_(p), cascade_(std::move(cascade)) {}
+FaceTracker::FaceTracker(const ExtractionParams& p, Cascade cascade)
+    : p_(p), cascade_(std::move(cascade)), continuity_(p) {}
 
 bool FaceTracker::detect(const GreyFrame& grey, cv::Rect& face) {
   if (grey.host.empty()) throw Error("the host face detector needs the grey frame on the host");
-  const cv::Rect frame({0, 0}, grey.host.size());
-  const bool near = previous_.area() > 0 && ++since_whole_ < p_.face_track_every;
-  if (near) {
+  if (continuity_.prefer_near(grey.host.size())) {
     ++local_searches_;
-    const int grow = static_cast<int>(std::lround(p_.face_track_margin * previous_.width));
-    const cv::Rect region =
-        cv::Rect(previous_.x - grow, previous_.y - grow, previous_.width + 2 * grow, previous_.height + 2 * grow) & frame;
-    if (search(grey.host, region, previous_.width / p_.face_track_size, previous_.width * p_.face_track_size, face)) {
-      previous_ = face;
+    if (search(grey.host, continuity_.region(), continuity_.smallest(), continuity_.largest(), face)) {
+      continuity_.chose(true, face, true);
       return true;
     }
     ++local_misses_;
   }
   ++whole_searches_;
-  since_whole_ = 0;
-  const bool found = search(grey.host, frame, 0, std::numeric_limits<double>::infinity(), face);
-  previous_ = found ? face : cv::Rect();
+  const bool found = search(grey.host, cv::Rect({0, 0}, grey.host.size()), 0, std::numeric_limits<double>::infinity(), face);
+  continuity_.chose(found, face, false);
   return found;
 }
 

@@ -1,15 +1,17 @@
 // Face tracking (issue 6): search near the previous frame's face instead of the whole frame.
 //
-// A face rarely moves far or changes size much from one frame to the next, so the search looks at
-// the windows inside the previous face grown by face_track_margin face widths on every side, with
-// window sides from the previous width / face_track_size to x face_track_size. It runs the
-// preset's search (pipeline::find_biggest_face: the same bands, the same stop rule) with the
-// host port of OpenCV's scan (cascade_scan.hpp), which finds exactly the raw hits the whole-frame
-// scan finds in that region; grouping them gives the whole-frame answer unless a bigger face (or
-// false detection) lies outside the region or the size range. A whole-frame search (the same port
-// over the whole frame: the plain path's detectMultiScale hits, tested equal) runs when there is no
-// previous face, when the local search finds none, and at least every face_track_every frames, so
-// such a difference lasts a few frames at most.
+// Every detector takes the face that pipeline::FaceContinuity says: while the previous frame had a
+// face, the biggest one near it (inside it grown by face_track_margin face widths on every side, a
+// side from the previous width / face_track_size to x face_track_size); with none near, and at
+// least every face_track_every frames, the biggest face anywhere. The plain detector finds the near
+// faces by searching the whole frame and dropping the far ones; the tracker looks at the windows
+// near the previous face only. It runs the preset's search (pipeline::find_biggest_face: the same
+// bands, the same stop rule) with the host port of OpenCV's scan (cascade_scan.hpp), which finds
+// exactly the raw hits the whole-frame scan finds in that region, so grouping them gives the
+// plain detector's face unless a group straddles the region's edge or the size range. A
+// whole-frame search (the same port over the whole frame: the plain path's detectMultiScale hits,
+// tested equal) runs when there is no previous face, when the local search finds none, and at
+// least every face_track_every frames.
 //
 // Both searches share a frame's work out over the pool's threads (share_work) without changing
 // the hits: each scale is resized once, then its window rows are scanned in parts (rows are
@@ -62,8 +64,7 @@ class FaceTracker final : public FaceDetector {
   int scanned_ = 0;
   std::vector<cuda::cascade::ScanBuffers> buffers_;  // one per part scanned at once
   std::vector<cv::Rect> hits_;
-  cv::Rect previous_;        // the previous frame's detected face; empty when it had none
-  int since_whole_ = 0;      // frames since the last whole-frame search
+  FaceContinuity continuity_;  // the previous face, and when to search the whole frame
   int local_searches_ = 0, local_misses_ = 0, whole_searches_ = 0;
 };
 

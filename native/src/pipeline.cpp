@@ -22,29 +22,73 @@ namespace sasl::pipeline {
 // Face detection
 
 bool find_biggest_face(const ExtractionParams& p, cv::Size frame, const MultiScaleFn& detect_multiscale,
-                       cv::Rect& face) {
+                       cv::Rect& face, const NearFn& near, bool* chosen_near) {
   const int min_side = std::max(1, static_cast<int>(std::lround(p.face_min_window * frame.height)));
   const cv::Size max_size(static_cast<int>(p.face_max_window * frame.width),
                           static_cast<int>(p.face_max_window * frame.height));
-  std::vector<cv::Rect> faces;
+  auto biggest = [](const std::vector<cv::Rect>& faces) {
+    return *std::max_element(faces.begin(), faces.end(),
+                             [](const cv::Rect& a, const cv::Rect& b) { return a.area() < b.area(); });
+  };
+  std::vector<cv::Rect> first;  // the first band's (or the one call's) faces
+  std::vector<cv::Rect> kept;   // of a band's faces, those near
+  auto take_near = [&](const std::vector<cv::Rect>& faces) {
+    if (!near) return false;
+    kept.clear();
+    for (const cv::Rect& r : faces)
+      if (near(r)) kept.push_back(r);
+    if (kept.empty()) return false;
+    face = biggest(kept);
+    if (chosen_near) *chosen_near = true;
+    return true;
+  };
+  if (chosen_near) *chosen_near = false;
   if (!p.face_first_only) {
-    faces = detect_multiscale(p.face_scale_step, p.face_min_neighbors, {min_side, min_side}, max_size);
+    first = detect_multiscale(p.face_scale_step, p.face_min_neighbors, {min_side, min_side}, max_size);
+    if (take_near(first)) return true;
   } else {
     // Scan windows from the largest down in bands of a few scales (grouping needs neighbours in
-    // scale too) and stop at the first band that holds a face: that face is the biggest.
+    // scale too) and stop at the first band that holds a face: that face is the biggest. With a
+    // preference for faces near the previous one, go on until a band holds one of those.
     const int max_side = std::min(max_size.width, max_size.height);
     const double band = std::pow(p.face_scale_step, 4);
-    for (double hi = max_side; hi >= min_side && faces.empty(); hi /= band / p.face_scale_step) {
+    for (double hi = max_side; hi >= min_side; hi /= band / p.face_scale_step) {
       const int lo = std::max(min_side, static_cast<int>(hi / band));
-      faces = detect_multiscale(p.face_scale_step, p.face_min_neighbors, {lo, lo},
-                                {static_cast<int>(hi) + 1, static_cast<int>(hi) + 1});
-      if (lo == min_side) break;
+      std::vector<cv::Rect> faces = detect_multiscale(p.face_scale_step, p.face_min_neighbors, {lo, lo},
+                                                      {static_cast<int>(hi) + 1, static_cast<int>(hi) + 1});
+      if (take_near(faces)) return true;
+      if (first.empty()) first = std::move(faces);
+      if (lo == min_side || (!near && !first.empty())) break;
     }
   }
-  if (faces.empty()) return false;
-  face = *std::max_element(faces.begin(), faces.end(),
-                           [](const cv::Rect& a, const cv::Rect& b) { return a.area() < b.area(); });
+  if (first.empty()) return false;
+  face = biggest(first);
   return true;
+}
+
+FaceContinuity::FaceContinuity(const ExtractionParams& p)
+    : on_(p.face_track && p.face_track_every > 1),
+      margin_(p.face_track_margin),
+      size_ratio_(p.face_track_size),
+      every_(p.face_track_every) {}
+
+bool FaceContinuity::prefer_near(cv::Size frame) {
+  if (!on_ || previous_.area() <= 0 || ++since_free_ >= every_) return false;
+  const int grow = static_cast<int>(std::lround(margin_ * previous_.width));
+  region_ = cv::Rect(previous_.x - grow, previous_.y - grow, previous_.width + 2 * grow, previous_.height + 2 * grow) &
+            cv::Rect({0, 0}, frame);
+  smallest_ = previous_.width / size_ratio_;
+  largest_ = previous_.width * size_ratio_;
+  return true;
+}
+
+bool FaceContinuity::is_near(const cv::Rect& face) const {
+  return (face & region_) == face && face.width >= smallest_ && face.width <= largest_;
+}
+
+void FaceContinuity::chose(bool found, const cv::Rect& face, bool near) {
+  if (!near) since_free_ = 0;
+  previous_ = found ? face : cv::Rect();
 }
 
 namespace {
@@ -65,18 +109,24 @@ class HostCascadeDetector final : public FaceDetector {
   }
   bool detect(const GreyFrame& grey, cv::Rect& face) override {
     if (grey.host.empty()) throw Error("the host face detector needs the grey frame on the host");
-    return find_biggest_face(p_, grey.host.size(),
-                             [&](double scale, int neighbours, cv::Size min_size, cv::Size max_size) {
-                               std::vector<cv::Rect> faces;
-                               cascade_.detectMultiScale(grey.host, faces, scale, neighbours, 0, min_size, max_size);
-                               return faces;
-                             },
-                             face);
+    bool near = false;
+    const bool found = find_biggest_face(
+        p_, grey.host.size(),
+        [&](double scale, int neighbours, cv::Size min_size, cv::Size max_size) {
+          std::vector<cv::Rect> faces;
+          cascade_.detectMultiScale(grey.host, faces, scale, neighbours, 0, min_size, max_size);
+          return faces;
+        },
+        face, continuity_.prefer_near(grey.host.size()) ? NearFn([this](const cv::Rect& r) { return continuity_.is_near(r); }) : NearFn(),
+        &near);
+    continuity_.chose(found, face, near);
+    return found;
   }
 
  private:
   ExtractionParams p_;
   cv::CascadeClassifier cascade_;
+  FaceContinuity continuity_{p_};
 };
 
 }  // namespace

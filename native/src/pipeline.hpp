@@ -43,8 +43,43 @@ class FaceDetector {
 // max window), shared by the host cascade and a GPU cascade.
 using MultiScaleFn = std::function<std::vector<cv::Rect>(double scale_factor, int min_neighbors, cv::Size min_size,
                                                          cv::Size max_size)>;
+// With `near`, a face it accepts is preferred: the bands go on past one whose faces are all far, and
+// the biggest accepted face of the first band with one is taken (*chosen_near = true); with none
+// accepted in any band, the biggest face of the first band with a face, as without `near`.
+using NearFn = std::function<bool(const cv::Rect& face)>;
 bool find_biggest_face(const ExtractionParams& p, cv::Size frame, const MultiScaleFn& detect_multiscale,
-                       cv::Rect& face);
+                       cv::Rect& face, const NearFn& near = {}, bool* chosen_near = nullptr);
+
+// Which face a frame takes, the same for every detector (the plain whole-frame search, the face
+// tracker and the GPU cascade), so that the tracker's saving (searching near the previous face
+// only) keeps the faces: while the previous frame had a face (p.face_track on), the biggest face
+// near it (inside it grown by face_track_margin face widths on every side, its side within
+// face_track_size times the previous side either way) is taken, however big a face elsewhere;
+// with none near, and at least every face_track_every frames, the biggest face anywhere.
+// A face that jumps across the frame from one frame to the next is a false detection far more
+// often than a face (docs/benchmarks.md, session 7: a shirt, the top of the head, a hand).
+class FaceContinuity {
+ public:
+  explicit FaceContinuity(const ExtractionParams& p);
+  // Starts a frame of size `frame`: true when it prefers a face near the previous one, which
+  // region(), smallest() and largest() then describe.
+  bool prefer_near(cv::Size frame);
+  const cv::Rect& region() const { return region_; }
+  double smallest() const { return smallest_; }
+  double largest() const { return largest_; }
+  bool is_near(const cv::Rect& face) const;
+  // Ends the frame: its face, if found, and whether it was taken for being near.
+  void chose(bool found, const cv::Rect& face, bool near);
+
+ private:
+  bool on_;
+  double margin_, size_ratio_;
+  int every_;
+  cv::Rect previous_;    // the previous frame's face; empty when it had none
+  int since_free_ = 0;   // frames since the last free choice (the biggest face anywhere)
+  cv::Rect region_;
+  double smallest_ = 0, largest_ = 0;
+};
 
 // OpenCV's cv::CascadeClassifier on the host grey image (p.cascade, or the default cascade). With
 // p.face_track (and not p.plain) it searches near the previous face (FaceTracker, face_tracker.hpp)

@@ -518,6 +518,50 @@ TEST(FaceTracker, SearchesNearTheFaceAndTheWholeFrameWhenItIsGone) {
   EXPECT_EQ(tracker->local_searches() - tracker->local_misses() + tracker->whole_searches(), 40);
 }
 
+// A bigger face far from the one followed (a false detection, as on the corpus's shirts and hands):
+// every detector keeps the followed face until a free choice (face_track_every), then takes the
+// bigger one; with face_track off the plain search takes the bigger one at once.
+TEST(FaceContinuity, EveryDetectorPrefersTheFaceNearThePreviousOne) {
+  const cv::Mat photo = astronaut();
+  if (photo.empty()) GTEST_SKIP() << "astronaut.png not found";
+  cv::Mat small, big;
+  cv::resize(photo(cv::Rect(140, 20, 180, 180)), small, {200, 200}, 0, 0, cv::INTER_AREA);  // a 108 px face
+  cv::resize(photo(cv::Rect(140, 20, 180, 180)), big, {280, 280}, 0, 0, cv::INTER_AREA);    // a 151 px face
+  auto frame = [&](int f) {
+    cv::Mat bgr(480, 640, CV_8UC3, cv::Scalar(90, 110, 120));
+    small.copyTo(bgr(cv::Rect(30 + f % 2, 140, 200, 200)));
+    const bool with_big = (f >= 5 && f <= 7) || f >= 11;
+    if (with_big) big.copyTo(bgr(cv::Rect(350, 100, 280, 280)));
+    cv::Mat g;
+    cv::cvtColor(bgr, g, cv::COLOR_BGR2GRAY);
+    return g;
+  };
+  ExtractionParams p = ExtractionParams::for_preset(Preset::Default);
+  p.face_track_every = 12;
+  ExtractionParams off = plain_of(p);
+  off.face_track = false;
+  auto tracked = pipeline::make_host_face_detector(p);
+  auto whole = pipeline::make_host_face_detector(plain_of(p));
+  auto pooled = pipeline::make_host_face_detector(p, 3);
+  auto biggest = pipeline::make_host_face_detector(off);
+  for (int f = 0; f < 15; ++f) {
+    pipeline::GreyFrame gf;
+    gf.host = frame(f);
+    gf.size = gf.host.size();
+    cv::Rect a, b, c, d;
+    ASSERT_TRUE(whole->detect(gf, a)) << "frame " << f;
+    ASSERT_TRUE(tracked->detect(gf, b)) << "frame " << f;
+    ASSERT_TRUE(pooled->detect(gf, c)) << "frame " << f;
+    ASSERT_TRUE(biggest->detect(gf, d)) << "frame " << f;
+    EXPECT_EQ(a, b) << "frame " << f;
+    EXPECT_EQ(c, b) << "frame " << f;
+    const bool big_taken = f >= 12;  // frame 12: the first free choice with the big face there
+    EXPECT_EQ(b.x > 320, big_taken) << "frame " << f << ": " << b;
+    EXPECT_EQ(d.x > 320, (f >= 5 && f <= 7) || f >= 11) << "frame " << f << ": " << d;
+    EXPECT_GT(b.width, 90);
+  }
+}
+
 // ---------------------------------------------------------------------------------------------
 // The pool
 

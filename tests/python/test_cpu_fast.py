@@ -3,6 +3,8 @@
 bench's plain baseline beside our figures, and the speed switches in `sasl params`."""
 import csv
 import json
+import subprocess
+import sys
 
 import pytest
 
@@ -58,3 +60,16 @@ def test_params_lists_the_speed_switches(sasl_bin):
         assert any(line.split()[:1] == [name] for line in out.splitlines()), name
     r = run_sasl("params", "--set", "threads=-1", check=False)
     assert r.returncode != 0 and "threads" in r.stderr
+
+
+def test_compare_paths_counts_equal_answers(clips, tmp_path):
+    """tools/compare_paths.py (the corpus-wide equivalence measure) on a clip: every frame equal."""
+    video, _ = clips["test"]
+    tool = ROOT / "tools" / "compare_paths.py"
+    r = subprocess.run([sys.executable, str(tool), str(video), "--jobs", "1"], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "1 videos, 120 frames: cells equal on 120 (100.00 %)" in r.stdout and "bar 99.9 %: met" in r.stdout
+    # Bad arguments: one line, exit 2, before any work.
+    for args in ([], [str(tmp_path / "missing.mp4")], [str(video), "--min", "120"], [str(video), "--jobs", "0"]):
+        r = subprocess.run([sys.executable, str(tool), *args], capture_output=True, text=True, timeout=60)
+        assert r.returncode == 2 and r.stderr.strip(), (args, r.stderr)

@@ -74,3 +74,24 @@ def test_grid_helpers_match_design(core):
     for cell in range(1, 169):
         x, y = core.cell_centre(cell, face)
         assert core.pixel_to_cell(x, y, face) == cell
+
+
+def test_analyse_from_threads_at_once(clips):
+    """Two threads whose first module call makes arrays at the same time (a fresh interpreter): this
+    deadlocked while pybind11's numpy lookup was first made there rather than at import."""
+    import subprocess
+    import sys
+
+    from conftest import PYTHON_DIR
+    video, _ = clips["test"]
+    script = (
+        "import sys; sys.path.insert(0, sys.argv[1]); import sasl\n"
+        "from concurrent.futures import ThreadPoolExecutor\n"
+        "m = sasl.Model.load(sys.argv[2])\n"
+        "with ThreadPoolExecutor(2) as pool:\n"
+        "    results = list(pool.map(lambda p: sasl.analyse(sys.argv[3], m, params=p), [{}, {'plain': 'true'}]))\n"
+        "print('frames', [len(r['processed']) for r in results])\n")
+    r = subprocess.run([sys.executable, "-c", script, str(PYTHON_DIR), str(MODEL), str(video)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "frames [120, 120]" in r.stdout
