@@ -434,8 +434,27 @@ void row_results(const View& view, const int* srow, const uint32_t* qrow, int x_
 // stage rejected it there (result 0); so a position after one with a non-zero result is always
 // evaluated, and the nearest such one left of x_lo (or the row start) is a safe beginning. Returns
 // that position; results[k] then holds the result at it + k * step, up to x_end.
+//
+// Mostly it need not look left at all. The scan evaluates x_lo - step or x_lo (it never skips two
+// in a row), and from either on it evaluates every position that follows a non-zero result. So
+// where the first non-zero result from x_lo - step on is a rejection (negative), the positions
+// before it hold no hit whichever of them the scan evaluates, and the scan evaluates the one after
+// it: starting there gives exactly the scan's hits (and with no non-zero result at all there are no
+// hits either way). Only a hit as the first non-zero result depends on whether the scan evaluates
+// it, which the row's positions to the left decide.
 int replay_start(const View& view, const int* srow, const uint32_t* qrow, int x_lo, int x_end, int step,
                  std::vector<int>& results, std::vector<int>& chunk) {
+  if (x_lo >= step) {
+    const int from = x_lo - step;
+    row_results(view, srow, qrow, from, x_end, step, results);
+    size_t k = 0;
+    while (k < results.size() && results[k] == 0) ++k;
+    if (k == results.size()) return from;  // all rejected at the first stage: no hits either way
+    if (results[k] < 0) {
+      results.erase(results.begin(), results.begin() + static_cast<long>(k));
+      return from + static_cast<int>(k) * step;
+    }
+  }
   row_results(view, srow, qrow, x_lo, x_end, step, results);
   // Leftwards eight positions at a time (what the vector path evaluates in one go).
   for (int to = x_lo; to > 0;) {

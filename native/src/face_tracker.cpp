@@ -27,19 +27,21 @@ bool FaceTracker::detect(const GreyFrame& grey, cv::Rect& face) {
   if (grey.host.empty()) throw Error("the host face detector needs the grey frame on the host");
   if (continuity_.prefer_near(grey.host.size())) {
     ++local_searches_;
-    if (search(grey.host, continuity_.region(), continuity_.smallest(), continuity_.largest(), face)) {
+    if (search(grey.host, continuity_.region(), continuity_.smallest(), continuity_.largest(), true, face)) {
       continuity_.chose(true, face, true);
       return true;
     }
     ++local_misses_;
   }
   ++whole_searches_;
-  const bool found = search(grey.host, cv::Rect({0, 0}, grey.host.size()), 0, std::numeric_limits<double>::infinity(), face);
+  const bool found =
+      search(grey.host, cv::Rect({0, 0}, grey.host.size()), 0, std::numeric_limits<double>::infinity(), false, face);
   continuity_.chose(found, face, false);
   return found;
 }
 
-bool FaceTracker::search(const cv::Mat& grey, const cv::Rect& region, double smallest, double largest, cv::Rect& face) {
+bool FaceTracker::search(const cv::Mat& grey, const cv::Rect& region, double smallest, double largest, bool near_only,
+                         cv::Rect& face) {
   scanned_ = 0;  // a new region: no layer scanned yet
   return find_biggest_face(
       p_, grey.size(),
@@ -55,7 +57,7 @@ bool FaceTracker::search(const cv::Mat& grey, const cv::Rect& region, double sma
         scan(grey, layers, region);
         return group_hits(hits_, neighbours, grey.size());
       },
-      face);
+      face, near_only ? NearFn([this](const cv::Rect& r) { return continuity_.is_near(r); }) : NearFn());
 }
 
 // The raw hits of the layers in the region into hits_, in the whole-frame scan's order (layer, then

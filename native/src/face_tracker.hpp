@@ -46,8 +46,10 @@ class FaceTracker final : public FaceDetector {
   int whole_searches() const { return whole_searches_; }  // whole-frame searches
 
  private:
-  // find_biggest_face over the windows inside region with sides in [smallest, largest].
-  bool search(const cv::Mat& grey, const cv::Rect& region, double smallest, double largest, cv::Rect& face);
+  // find_biggest_face over the windows inside region with sides in [smallest, largest]; with
+  // near_only, of the faces found only those near the previous one (FaceContinuity::is_near).
+  bool search(const cv::Mat& grey, const cv::Rect& region, double smallest, double largest, bool near_only,
+              cv::Rect& face);
   void scan(const cv::Mat& grey, const std::vector<cuda::cascade::Layer>& layers, const cv::Rect& region);
 
   struct LayerScan {  // one scale of the current search

@@ -74,16 +74,26 @@ FaceContinuity::FaceContinuity(const ExtractionParams& p)
 
 bool FaceContinuity::prefer_near(cv::Size frame) {
   if (!on_ || previous_.area() <= 0 || ++since_free_ >= every_) return false;
-  const int grow = static_cast<int>(std::lround(margin_ * previous_.width));
-  region_ = cv::Rect(previous_.x - grow, previous_.y - grow, previous_.width + 2 * grow, previous_.height + 2 * grow) &
-            cv::Rect({0, 0}, frame);
+  const cv::Rect all({0, 0}, frame);
+  auto grown = [&](double widths) {
+    const int by = static_cast<int>(std::lround(widths * previous_.width));
+    return cv::Rect(previous_.x - by, previous_.y - by, previous_.width + 2 * by, previous_.height + 2 * by) & all;
+  };
+  // A face is near a little inside the searched region and size range, so that the windows it is
+  // grouped from (within about a fifth of its side of it) are all searched: a group at the
+  // region's edge would have fewer of its windows in the search than in the whole frame's.
+  const double pad = std::min(kNearPad, margin_ / 2), size_pad = std::min(1 + kNearPad, std::sqrt(size_ratio_));
+  region_ = grown(margin_);
+  near_region_ = grown(margin_ - pad);
   smallest_ = previous_.width / size_ratio_;
   largest_ = previous_.width * size_ratio_;
+  near_smallest_ = smallest_ * size_pad;
+  near_largest_ = largest_ / size_pad;
   return true;
 }
 
 bool FaceContinuity::is_near(const cv::Rect& face) const {
-  return (face & region_) == face && face.width >= smallest_ && face.width <= largest_;
+  return (face & near_region_) == face && face.width >= near_smallest_ && face.width <= near_largest_;
 }
 
 void FaceContinuity::chose(bool found, const cv::Rect& face, bool near) {

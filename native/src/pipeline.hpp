@@ -53,16 +53,21 @@ bool find_biggest_face(const ExtractionParams& p, cv::Size frame, const MultiSca
 // Which face a frame takes, the same for every detector (the plain whole-frame search, the face
 // tracker and the GPU cascade), so that the tracker's saving (searching near the previous face
 // only) keeps the faces: while the previous frame had a face (p.face_track on), the biggest face
-// near it (inside it grown by face_track_margin face widths on every side, its side within
-// face_track_size times the previous side either way) is taken, however big a face elsewhere;
-// with none near, and at least every face_track_every frames, the biggest face anywhere.
+// near it is taken, however big a face elsewhere; with none near, and at least every
+// face_track_every frames, the biggest face anywhere. The tracker searches the previous face
+// grown by face_track_margin face widths on every side, with window sides from the previous side
+// / face_track_size to x face_track_size; "near" is a little inside both (kNearPad).
 // A face that jumps across the frame from one frame to the next is a false detection far more
 // often than a face (docs/benchmarks.md, session 7: a shirt, the top of the head, a hand).
 class FaceContinuity {
  public:
   explicit FaceContinuity(const ExtractionParams& p);
-  // Starts a frame of size `frame`: true when it prefers a face near the previous one, which
-  // region(), smallest() and largest() then describe.
+  // A face is near when inside the searched region less this many previous face widths on every
+  // side (at most half the margin), its side within the searched sizes narrowed by 1 + this.
+  static constexpr double kNearPad = 0.2;
+
+  // Starts a frame of size `frame`: true when it prefers a face near the previous one; region(),
+  // smallest() and largest() are then where a search for it must look.
   bool prefer_near(cv::Size frame);
   const cv::Rect& region() const { return region_; }
   double smallest() const { return smallest_; }
@@ -77,8 +82,8 @@ class FaceContinuity {
   int every_;
   cv::Rect previous_;    // the previous frame's face; empty when it had none
   int since_free_ = 0;   // frames since the last free choice (the biggest face anywhere)
-  cv::Rect region_;
-  double smallest_ = 0, largest_ = 0;
+  cv::Rect region_, near_region_;
+  double smallest_ = 0, largest_ = 0, near_smallest_ = 0, near_largest_ = 0;
 };
 
 // OpenCV's cv::CascadeClassifier on the host grey image (p.cascade, or the default cascade). With
