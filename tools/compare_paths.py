@@ -82,7 +82,7 @@ def main(argv):
             if same < n or face < n:
                 print(f"{os.path.basename(video)}: cells equal {same}/{n}, faces equal {face}/{n}", flush=True)
     share = 100.0 * equal / frames if frames else 100.0
-    print(f"compare_paths: {len(videos)} videos, {frames} frames: cells equal on {equal} ({share:.2f} %), "
+    print(f"compare_paths: {len(videos)} video{'' if len(videos) == 1 else 's'}, {frames} frames: cells equal on {equal} ({share:.2f} %), "
           f"faces equal on {faces} ({100.0 * faces / max(frames, 1):.2f} %); bar {args.min} %: "
           f"{'met' if share >= args.min else 'NOT met'}")
     return 0 if share >= args.min else 1

@@ -68,7 +68,7 @@ def test_compare_paths_counts_equal_answers(clips, tmp_path):
     tool = ROOT / "tools" / "compare_paths.py"
     r = subprocess.run([sys.executable, str(tool), str(video), "--jobs", "1"], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stdout + r.stderr
-    assert "1 videos, 120 frames: cells equal on 120 (100.00 %)" in r.stdout and "bar 99.9 %: met" in r.stdout
+    assert "1 video, 120 frames: cells equal on 120 (100.00 %)" in r.stdout and "bar 99.9 %: met" in r.stdout
     # Bad arguments: one line, exit 2, before any work.
     for args in ([], [str(tmp_path / "missing.mp4")], [str(video), "--min", "120"], [str(video), "--jobs", "0"]):
         r = subprocess.run([sys.executable, str(tool), *args], capture_output=True, text=True, timeout=60)
