@@ -72,6 +72,25 @@ SUBJECTS = {
     "s10": {"skin": (56, 38, 30), "tone": "deepest", "scale": 1.02, "hair": "grey",
             "style": {"speed": 0.92, "amplitude": 1.0, "head": 0.8}, "split": "train",
             "outfits": [("yellow", "short", "black"), ("cocoa", "long", "denim"), ("skyblue", "none", "charcoal")]},
+    # More training subjects (session 7): held-out accuracy grows with every subject the model sees.
+    "s11": {"skin": (236, 200, 178), "tone": "very light", "scale": 1.08, "hair": "darkbrown",
+            "style": {"speed": 1.12, "amplitude": 1.06, "head": 0.9}, "split": "train",
+            "outfits": [("charcoal", "three_quarter", "denim"), ("pink", "short", "khaki"), ("peach", "none", "black")]},
+    "s12": {"skin": (210, 164, 128), "tone": "light-medium", "scale": 0.88, "hair": "black",
+            "style": {"speed": 0.88, "amplitude": 0.94, "head": 1.2}, "split": "train",
+            "outfits": [("red", "long", "black"), ("beige", "short", "denim"), ("navy", "elbow", "khaki")]},
+    "s13": {"skin": (176, 124, 88), "tone": "medium", "scale": 1.14, "hair": "brown",
+            "style": {"speed": 1.0, "amplitude": 1.1, "head": 0.7}, "split": "train",
+            "outfits": [("olive", "short", "charcoal"), ("tan", "long", "black"), ("white", "three_quarter", "denim")]},
+    "s14": {"skin": (146, 100, 70), "tone": "brown", "scale": 0.98, "hair": "black",
+            "style": {"speed": 1.08, "amplitude": 0.9, "head": 1.1}, "split": "train",
+            "outfits": [("black", "short", "khaki"), ("green", "long", "denim"), ("camel", "elbow", "charcoal")]},
+    "s15": {"skin": (92, 60, 44), "tone": "dark brown", "scale": 1.05, "hair": "black",
+            "style": {"speed": 0.94, "amplitude": 1.04, "head": 0.9}, "split": "train",
+            "outfits": [("grey", "short", "black"), ("brown", "three_quarter", "denim"), ("orange", "long", "khaki")]},
+    "s16": {"skin": (66, 44, 34), "tone": "very dark", "scale": 0.95, "hair": "darkbrown",
+            "style": {"speed": 1.02, "amplitude": 0.98, "head": 1.2}, "split": "train",
+            "outfits": [("white", "long", "charcoal"), ("cocoa", "short", "black"), ("purple", "none", "denim")]},
 }
 
 

@@ -274,6 +274,7 @@ BenchRun measure(const std::string& video, const std::string& label, const Extra
   run.preset = label;
   std::vector<StageTimes> stage_runs;
   std::vector<double> mean_fps, median_ms, p99_ms, first_ms, max_ms, loop_s, setup_s, preload_s;
+  std::vector<std::vector<double>> frame_ms;
   for (int k = 0; k < options.repeat; ++k) {
     if (options.log)
       options.log("bench: " + base_name(video) + " " + label + " run " + std::to_string(k + 1) + "/" +
@@ -293,6 +294,8 @@ BenchRun measure(const std::string& video, const std::string& label, const Extra
     p99_ms.push_back(percentile(fs, 0.99) * 1e3);
     first_ms.push_back(fs.empty() ? 0 : fs.front() * 1e3);
     max_ms.push_back(slowest * 1e3);
+    frame_ms.emplace_back(fs.size());
+    std::transform(fs.begin(), fs.end(), frame_ms.back().begin(), [](double x) { return x * 1e3; });
     loop_s.push_back(timing.loop_seconds);
     setup_s.push_back(timing.setup_seconds);
     preload_s.push_back(timing.preload_seconds);
@@ -310,6 +313,12 @@ BenchRun measure(const std::string& video, const std::string& label, const Extra
   run.video_fps = last.fps;
   // Rates from the median times, so that they agree with the times also for an even number of runs.
   run.loop_seconds = median(loop_s);
+  {
+    std::vector<size_t> order(loop_s.size());
+    for (size_t i = 0; i < order.size(); ++i) order[i] = i;
+    std::sort(order.begin(), order.end(), [&](size_t a, size_t b) { return loop_s[a] < loop_s[b]; });
+    if (!order.empty()) run.frame_ms = std::move(frame_ms[order[(order.size() - 1) / 2]]);
+  }
   run.max_latency_ms = median(max_ms);
   run.mean_fps = run.loop_seconds > 0 ? run.frames / run.loop_seconds : 0;
   run.min_instantaneous_fps = run.max_latency_ms > 0 ? 1e3 / run.max_latency_ms : 0;
@@ -503,6 +512,11 @@ std::string format_bench(const BenchReport& rep) {
       << pad(fmt("%.2f", r.p99_latency_ms), 9) << pad(fmt("%.2f", r.first_frame_ms), 9)
       << pad(fmt("%.3f", r.loop_seconds), 9) << "\n";
   }
+  if (rep.runs.size() > rep.presets.size())
+    for (const BenchSummary& a : summarise(rep.runs))
+      o << pad("all " + std::to_string(a.videos) + " videos", 32, false) << pad(a.preset, 8, false)
+        << pad(std::to_string(a.frames), 7) << pad("", 6) << pad(fmt("%.1f", a.mean_fps), 10) << pad("", 10)
+        << pad(fmt("%.2f", a.median_latency_ms), 11) << pad(fmt("%.2f", a.p99_latency_ms), 9) << "\n";
   o << "(min inst = 1 / the slowest frame's time; latency per frame = reading it"
     << (rep.preload ? "" : " (decoding)") << ", extraction, classification"
     << (batch > 1 ? "; a batch's time is shared out over its frames" : "") << ")\n";
@@ -629,6 +643,31 @@ void run_json(std::ostringstream& o, const BenchRun& r, bool preload) {
 
 }  // namespace
 
+std::vector<BenchSummary> summarise(const std::vector<BenchRun>& runs) {
+  std::vector<BenchSummary> out;
+  std::vector<std::vector<double>> latencies;
+  std::vector<double> seconds;
+  for (const BenchRun& r : runs) {
+    size_t i = 0;
+    while (i < out.size() && out[i].preset != r.preset) ++i;
+    if (i == out.size()) {
+      out.push_back({r.preset});
+      latencies.emplace_back();
+      seconds.push_back(0);
+    }
+    ++out[i].videos;
+    out[i].frames += r.frames;
+    seconds[i] += r.loop_seconds;
+    latencies[i].insert(latencies[i].end(), r.frame_ms.begin(), r.frame_ms.end());
+  }
+  for (size_t i = 0; i < out.size(); ++i) {
+    out[i].mean_fps = seconds[i] > 0 ? out[i].frames / seconds[i] : 0;
+    out[i].median_latency_ms = median(latencies[i]);
+    out[i].p99_latency_ms = percentile(latencies[i], 0.99);
+  }
+  return out;
+}
+
 std::string bench_json(const BenchReport& rep) {
   std::ostringstream o;
   const MachineInfo& m = rep.machine;
@@ -654,6 +693,14 @@ std::string bench_json(const BenchReport& rep) {
     run_json(o, rep.runs[i], rep.preload);
   }
   o << "\n  ],\n";
+  o << "  \"all_videos\": [";
+  const std::vector<BenchSummary> all = summarise(rep.runs);
+  for (size_t i = 0; i < all.size(); ++i)
+    o << (i ? ", " : "") << "{\"preset\": " << json_string(all[i].preset) << ", \"videos\": " << all[i].videos
+      << ", \"frames\": " << all[i].frames << ", \"mean_fps\": " << json_number(all[i].mean_fps)
+      << ", \"median_latency_ms\": " << json_number(all[i].median_latency_ms)
+      << ", \"p99_latency_ms\": " << json_number(all[i].p99_latency_ms) << "}";
+  o << "],\n";
   o << "  \"plain_runs\": [";
   for (size_t i = 0; i < rep.plain_runs.size(); ++i) {
     if (i) o << ",";

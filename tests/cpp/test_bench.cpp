@@ -122,6 +122,7 @@ TEST(Bench, ReportsEveryStageAndTheMachine) {
     EXPECT_LE(r.p99_latency_ms, r.max_latency_ms);
     EXPECT_NEAR(r.min_instantaneous_fps, 1e3 / r.max_latency_ms, 1e-6 * r.min_instantaneous_fps + 1e-9);
     EXPECT_EQ(r.run_mean_fps.size(), 2u);
+    EXPECT_EQ(r.frame_ms.size(), static_cast<size_t>(r.frames));
     EXPECT_EQ(r.stages.frames, r.frames);
     for (const StageRate& s : stage_rates(r.stages, true))
       if (s.key == "decode" || s.key == "face" || s.key == "skin" || s.key == "motion" || s.key == "morphology" ||
@@ -156,8 +157,32 @@ TEST(Bench, ReportsEveryStageAndTheMachine) {
     EXPECT_NE(table.find(part), std::string::npos) << part << "\n" << table;
   const std::string json = bench_json(rep);
   for (const char* part : {"\"machine\"", "\"cpu\"", "\"cores\"", "\"min_instantaneous_fps\"", "\"p99_latency_ms\"",
-                           "\"align_resize\"", "\"libsvm_predict\"", "\"mode\": \"preload\""})
+                           "\"align_resize\"", "\"libsvm_predict\"", "\"mode\": \"preload\"", "\"all_videos\": [{"})
     EXPECT_NE(json.find(part), std::string::npos) << part;
+}
+
+// A set of videos as one: frames over summed times, latencies pooled (not a median of medians).
+TEST(Bench, SummarisesEveryPresetOverAllVideos) {
+  auto run = [](const char* preset, std::vector<double> ms, double seconds) {
+    BenchRun r;
+    r.preset = preset;
+    r.frames = static_cast<int>(ms.size());
+    r.frame_ms = std::move(ms);
+    r.loop_seconds = seconds;
+    return r;
+  };
+  const std::vector<BenchSummary> all = summarise({run("default", {1, 1, 1}, 0.003), run("mod", {5}, 0.005),
+                                                   run("default", {9, 9, 2, 2, 2}, 0.024)});
+  ASSERT_EQ(all.size(), 2u);
+  EXPECT_EQ(all[0].preset, "default");
+  EXPECT_EQ(all[0].videos, 2);
+  EXPECT_EQ(all[0].frames, 8);
+  EXPECT_DOUBLE_EQ(all[0].mean_fps, 8 / 0.027);
+  EXPECT_DOUBLE_EQ(all[0].median_latency_ms, 2);  // 1 1 1 2 2 2 9 9 (the medians 1 and 2 would give 1.5)
+  EXPECT_DOUBLE_EQ(all[0].p99_latency_ms, 9);
+  EXPECT_EQ(all[1].preset, "mod");
+  EXPECT_EQ(all[1].frames, 1);
+  EXPECT_DOUBLE_EQ(all[1].median_latency_ms, 5);
 }
 
 TEST(Bench, RefusesBadInput) {

@@ -86,6 +86,7 @@ struct BenchRun {
   double median_latency_ms = 0, p99_latency_ms = 0, first_frame_ms = 0, max_latency_ms = 0;
   double loop_seconds = 0, setup_seconds = 0, preload_seconds = 0;
   std::vector<double> run_mean_fps;  // each repeat's mean fps, in order
+  std::vector<double> frame_ms;      // per-frame latencies of the repeat with the median end-to-end time
   StageTimes stages;                 // each field the median over the repeats
   std::vector<SvmPathRate> svm;      // empty without a model or with baselines off
   PlainComparison versus_plain;      // against the plain run of the same video and preset
@@ -102,6 +103,16 @@ struct BenchReport {
   std::vector<BenchRun> plain_runs;
   std::vector<std::string> presets;
 };
+
+// All videos of one preset together: frames over the summed end-to-end times, and the median and
+// 99th percentile of every frame's latency (each video's median run), as if one long video.
+struct BenchSummary {
+  std::string preset;
+  int videos = 0;
+  long long frames = 0;
+  double mean_fps = 0, median_latency_ms = 0, p99_latency_ms = 0;
+};
+std::vector<BenchSummary> summarise(const std::vector<BenchRun>& runs);
 
 // Presets: (label, parameters) pairs, measured in this order for each video. model may be null
 // (no SVM stage); model_path is only reported. Throws sasl::Error as analyse_video does.
