@@ -74,26 +74,28 @@ FaceContinuity::FaceContinuity(const ExtractionParams& p)
 
 bool FaceContinuity::prefer_near(cv::Size frame) {
   if (!on_ || previous_.area() <= 0 || ++since_free_ >= every_) return false;
-  const cv::Rect all({0, 0}, frame);
-  auto grown = [&](double widths) {
-    const int by = static_cast<int>(std::lround(widths * previous_.width));
-    return cv::Rect(previous_.x - by, previous_.y - by, previous_.width + 2 * by, previous_.height + 2 * by) & all;
-  };
-  // A face is near a little inside the searched region and size range, so that the windows it is
-  // grouped from (within about a fifth of its side of it) are all searched: a group at the
-  // region's edge would have fewer of its windows in the search than in the whole frame's.
-  const double pad = std::min(kNearPad, margin_ / 2), size_pad = std::min(1 + kNearPad, std::sqrt(size_ratio_));
-  region_ = grown(margin_);
-  near_region_ = grown(margin_ - pad);
+  const int by = static_cast<int>(std::lround(margin_ * previous_.width));
+  frame_ = cv::Rect({0, 0}, frame);
+  region_ = cv::Rect(previous_.x - by, previous_.y - by, previous_.width + 2 * by, previous_.height + 2 * by) & frame_;
   smallest_ = previous_.width / size_ratio_;
   largest_ = previous_.width * size_ratio_;
+  const double size_pad = std::min(1 + kNearPad, std::sqrt(size_ratio_));
   near_smallest_ = smallest_ * size_pad;
   near_largest_ = largest_ / size_pad;
   return true;
 }
 
+// A face is near when it lies inside the searched region with a fifth of its own side to spare
+// (the frame's edge needs none: no window crosses it in either search), so that the windows it is
+// grouped from (within about that much of it) were all searched: a group at the region's edge
+// would have fewer of its windows in the search than in the whole frame's, or could be joined there
+// by windows outside it.
 bool FaceContinuity::is_near(const cv::Rect& face) const {
-  return (face & near_region_) == face && face.width >= near_smallest_ && face.width <= near_largest_;
+  if (face.width < near_smallest_ || face.width > near_largest_) return false;
+  const int by = static_cast<int>(std::lround(kNearPad * face.width));
+  const cv::Rect padded =
+      cv::Rect(face.x - by, face.y - by, face.width + 2 * by, face.height + 2 * by) & frame_;
+  return (padded & region_) == padded;
 }
 
 void FaceContinuity::chose(bool found, const cv::Rect& face, bool near) {

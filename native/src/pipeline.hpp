@@ -62,8 +62,8 @@ bool find_biggest_face(const ExtractionParams& p, cv::Size frame, const MultiSca
 class FaceContinuity {
  public:
   explicit FaceContinuity(const ExtractionParams& p);
-  // A face is near when inside the searched region less this many previous face widths on every
-  // side (at most half the margin), its side within the searched sizes narrowed by 1 + this.
+  // A face is near when inside the searched region with this many of its own widths to spare on
+  // every side (the frame's edge excepted), its side within the searched sizes narrowed by 1 + this.
   static constexpr double kNearPad = 0.2;
 
   // Starts a frame of size `frame`: true when it prefers a face near the previous one; region(),
@@ -82,7 +82,7 @@ class FaceContinuity {
   int every_;
   cv::Rect previous_;    // the previous frame's face; empty when it had none
   int since_free_ = 0;   // frames since the last free choice (the biggest face anywhere)
-  cv::Rect region_, near_region_;
+  cv::Rect frame_, region_;
   double smallest_ = 0, largest_ = 0, near_smallest_ = 0, near_largest_ = 0;
 };
 
