@@ -22,8 +22,7 @@ class GpuFaceDetector final : public pipeline::FaceDetector {
   bool detect(const pipeline::GreyFrame& grey, cv::Rect& face) override {
     // The stages hand over a grey frame whose phase A has completed (the host waited for it).
     // Whole-frame searches, choosing the face as every detector does (pipeline::FaceContinuity).
-    bool near = false;
-    const bool found = pipeline::find_biggest_face(
+    return continuity_.find_face(
         p_, grey.size,
         [&](double scale, int neighbours, cv::Size min_size, cv::Size max_size) {
           if (grey.device)
@@ -31,12 +30,7 @@ class GpuFaceDetector final : public pipeline::FaceDetector {
                                           neighbours, min_size, max_size);
           return cascade_.detect(grey.host, scale, neighbours, min_size, max_size);
         },
-        face,
-        continuity_.prefer_near(grey.size) ? pipeline::NearFn([this](const cv::Rect& r) { return continuity_.is_near(r); })
-                                           : pipeline::NearFn(),
-        &near);
-    continuity_.chose(found, face, near);
-    return found;
+        face);
   }
 
  private:

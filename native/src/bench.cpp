@@ -7,6 +7,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <numeric>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
@@ -313,11 +314,12 @@ BenchRun measure(const std::string& video, const std::string& label, const Extra
   run.video_fps = last.fps;
   // Rates from the median times, so that they agree with the times also for an even number of runs.
   run.loop_seconds = median(loop_s);
-  {
+  if (!loop_s.empty()) {  // the frames of the run with the (lower) median time
     std::vector<size_t> order(loop_s.size());
-    for (size_t i = 0; i < order.size(); ++i) order[i] = i;
-    std::sort(order.begin(), order.end(), [&](size_t a, size_t b) { return loop_s[a] < loop_s[b]; });
-    if (!order.empty()) run.frame_ms = std::move(frame_ms[order[(order.size() - 1) / 2]]);
+    std::iota(order.begin(), order.end(), size_t{0});
+    const auto mid = order.begin() + static_cast<long>((order.size() - 1) / 2);
+    std::nth_element(order.begin(), mid, order.end(), [&](size_t a, size_t b) { return loop_s[a] < loop_s[b]; });
+    run.frame_ms = std::move(frame_ms[*mid]);
   }
   run.max_latency_ms = median(max_ms);
   run.mean_fps = run.loop_seconds > 0 ? run.frames / run.loop_seconds : 0;

@@ -454,8 +454,10 @@ int replay_start(const View& view, const int* srow, const uint32_t* qrow, int x_
       results.erase(results.begin(), results.begin() + static_cast<long>(k));
       return from + static_cast<int>(k) * step;
     }
+    results.erase(results.begin());  // the results from x_lo on, for the walk leftwards
+  } else {
+    row_results(view, srow, qrow, x_lo, x_end, step, results);
   }
-  row_results(view, srow, qrow, x_lo, x_end, step, results);
   // Leftwards eight positions at a time (what the vector path evaluates in one go).
   for (int to = x_lo; to > 0;) {
     const int from = std::max(0, to - 8 * step);

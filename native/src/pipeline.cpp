@@ -103,6 +103,15 @@ void FaceContinuity::chose(bool found, const cv::Rect& face, bool near) {
   previous_ = found ? face : cv::Rect();
 }
 
+bool FaceContinuity::find_face(const ExtractionParams& p, cv::Size frame, const MultiScaleFn& detect_multiscale,
+                               cv::Rect& face) {
+  bool near = false;
+  const NearFn is_near_fn = [this](const cv::Rect& r) { return is_near(r); };
+  const bool found = find_biggest_face(p, frame, detect_multiscale, face, prefer_near(frame) ? is_near_fn : NearFn(), &near);
+  chose(found, face, near);
+  return found;
+}
+
 namespace {
 
 // The cascade path may come from a model file anyone wrote (extraction.cascade): only a regular
@@ -121,18 +130,13 @@ class HostCascadeDetector final : public FaceDetector {
   }
   bool detect(const GreyFrame& grey, cv::Rect& face) override {
     if (grey.host.empty()) throw Error("the host face detector needs the grey frame on the host");
-    bool near = false;
-    const bool found = find_biggest_face(
-        p_, grey.host.size(),
-        [&](double scale, int neighbours, cv::Size min_size, cv::Size max_size) {
-          std::vector<cv::Rect> faces;
-          cascade_.detectMultiScale(grey.host, faces, scale, neighbours, 0, min_size, max_size);
-          return faces;
-        },
-        face, continuity_.prefer_near(grey.host.size()) ? NearFn([this](const cv::Rect& r) { return continuity_.is_near(r); }) : NearFn(),
-        &near);
-    continuity_.chose(found, face, near);
-    return found;
+    return continuity_.find_face(p_, grey.host.size(),
+                                 [&](double scale, int neighbours, cv::Size min_size, cv::Size max_size) {
+                                   std::vector<cv::Rect> faces;
+                                   cascade_.detectMultiScale(grey.host, faces, scale, neighbours, 0, min_size, max_size);
+                                   return faces;
+                                 },
+                                 face);
   }
 
  private:

@@ -75,6 +75,9 @@ class FaceContinuity {
   bool is_near(const cv::Rect& face) const;
   // Ends the frame: its face, if found, and whether it was taken for being near.
   void chose(bool found, const cv::Rect& face, bool near);
+  // One frame with whole-frame searches (the plain and GPU detectors): prefer_near, then
+  // find_biggest_face keeping the near faces first, then chose.
+  bool find_face(const ExtractionParams& p, cv::Size frame, const MultiScaleFn& detect_multiscale, cv::Rect& face);
 
  private:
   bool on_;
