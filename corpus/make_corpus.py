@@ -87,11 +87,11 @@ def complete(out, st):
     return all(os.path.exists(os.path.join(out, st + ext)) for ext in (".mp4", ".csv", ".json"))
 
 
-def render_one(job, out, blender, timeout, frames=None):
+def render_one(job, out, blender, timeout, frames=None, keep_every=1):
     subject, sign, seed, fps, w, h = job
     cmd = [blender, "-b", "--factory-startup", "--python-exit-code", "1", "-P", RENDER, "--", "--subject", subject,
            "--sign", sign, "--seed", str(seed), "--out", out, "--fps", str(fps), "--width", str(w), "--height", str(h),
-           "--quiet"] + (["--frames", str(frames)] if frames else [])
+           "--quiet", "--keep-every", str(keep_every)] + (["--frames", str(frames)] if frames else [])
     t0 = time.time()
     try:
         r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
@@ -153,7 +153,7 @@ def do_render(args, subject_ids, sign_names):
     failed = 0
     t0 = time.time()
     with ThreadPoolExecutor(max_workers=args.jobs) as pool:
-        futures = [pool.submit(render_one, j, args.out, blender, args.timeout, args.frames) for j in todo]
+        futures = [pool.submit(render_one, j, args.out, blender, args.timeout, args.frames, args.keep_every) for j in todo]
         for n, fut in enumerate(as_completed(futures), 1):
             job, ok, msg, secs = fut.result()
             name = stem(*job[:3])
@@ -314,6 +314,9 @@ def main(argv):
                                                           "(default 4)")
     p.add_argument("--limit", type=int, help="render at most this many videos")
     p.add_argument("--frames", type=int, help="frames per video (default: from each sign's timing; for quick samples)")
+    p.add_argument("--keep-every", type=int, default=1, metavar="K",
+                   help="keep every K-th frame of each video (render_sign.py --keep-every; default 1: all): "
+                        "training data at a K-th of the cost")
     p.add_argument("--force", action="store_true", help="render again videos that exist")
     p.add_argument("--dry-run", action="store_true", help="list what would be rendered")
     p.add_argument("--check", action="store_true", help="check the corpus instead of rendering")
@@ -322,6 +325,8 @@ def main(argv):
     args = p.parse_args(argv)
     if args.jobs < 1 or args.reps < 0 or args.free < 0 or (args.limit is not None and args.limit < 0):
         p.error("--jobs must be at least 1; --reps, --free and --limit not negative")
+    if not 1 <= args.keep_every <= 10:
+        p.error("--keep-every must be from 1 to 10")
     if args.subjects in ("train", "test"):
         subject_ids = subjects.subject_ids(args.subjects)
     elif args.subjects:

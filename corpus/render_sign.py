@@ -73,6 +73,13 @@ def _fps(text):
     return v
 
 
+def _keep_every(text):
+    v = int(text)
+    if v < 1 or v > 10:
+        raise argparse.ArgumentTypeError(f"{text} is not a frame step from 1 to 10")
+    return v
+
+
 def _frames(text):
     v = int(text)
     if v < 2 or v > 5000:
@@ -100,6 +107,10 @@ def parse_args(argv):
     p.add_argument("--height", type=_even_size, default=480, help="frame height (default 480)")
     p.add_argument("--frames", type=_frames, help="number of frames (default: from the sign's timing, 51 to 161 "
                                                    "at 15 frames/s, the same durations at other rates)")
+    p.add_argument("--keep-every", type=_keep_every, default=1, metavar="K",
+                   help="keep every K-th frame of the video at --fps (default 1: all); the file then has fps/K "
+                        "frames per second; the motion and motion blur are those of --fps (cheap training data: "
+                        "the frames a classifier trained on every K-th frame sees, at a K-th of the cost)")
     p.add_argument("--blur", choices=("auto", "off", "on"), default="auto",
                    help="motion blur by averaged sub-frames: from the seed (auto), never, or always")
     p.add_argument("--save-blend", action="store_true", help="also save DIR/<stem>.blend (for inspection)")
@@ -814,7 +825,8 @@ def main(argv):
             offsets = [shutter * (m / (k - 1) - 0.5) for m in range(k)]
         else:
             k, shutter, offsets = 1, 0.0, [0.0]
-        render_times = sorted({round(i + o, 6) for i in range(frames) for o in offsets} | set(range(frames)))
+        kept = list(range(0, frames, args.keep_every))
+        render_times = sorted({round(i + o, 6) for i in kept for o in offsets} | set(kept))
         animate(scene, perf, render_times, args.fps)
 
         sc = scene.sc
@@ -841,7 +853,7 @@ def main(argv):
         import cv2
         enc = subprocess.Popen(
             ["ffmpeg", "-hide_banner", "-loglevel", "error", "-y", "-f", "rawvideo", "-pix_fmt", "bgr24",
-             "-s", f"{args.width}x{args.height}", "-r", str(args.fps), "-i", "-", "-an", "-c:v", "libx264",
+             "-s", f"{args.width}x{args.height}", "-r", f"{args.fps}/{args.keep_every}", "-i", "-", "-an", "-c:v", "libx264",
              "-preset", "veryfast", "-crf", str(post.crf), "-pix_fmt", "yuv420p", "-movflags", "+faststart",
              "-f", "mp4", tmp[".mp4"]], stdin=subprocess.PIPE, stderr=subprocess.PIPE)
         rows = []
@@ -867,7 +879,7 @@ def main(argv):
         if metered is None:
             raise Failure("the metering render failed")
         sc.view_settings.exposure = post.meter(metered, labels_now(scene, args.width, args.height)[4:8])
-        for i in range(frames):
+        for n, i in enumerate(kept):
             acc = None
             for o in offsets:
                 t = i + o
@@ -886,18 +898,18 @@ def main(argv):
                     acc = im
                 else:
                     acc = im.astype(np.float32) if acc is None else acc + im
-            if len(rows) <= i:
+            if len(rows) <= n:
                 sc.frame_set(i, subframe=0.0)
                 rows.append(labels_now(scene, args.width, args.height))
             frame = post(acc if len(offsets) == 1 else acc / len(offsets))
-            if i in args.save_png:
-                cv2.imwrite(os.path.join(out_dir, f"{stem}_f{i:03d}.png"), frame)
+            if n in args.save_png:
+                cv2.imwrite(os.path.join(out_dir, f"{stem}_f{n:03d}.png"), frame)
             try:
                 enc.stdin.write(frame.tobytes())
             except BrokenPipeError:
                 raise Failure("ffmpeg stopped: " + enc.stderr.read().decode(errors="replace").strip()[-300:]) from None
-            if not args.quiet and (i % 20 == 0 or i == frames - 1):
-                print(f"{PROG}: {stem}: frame {i + 1}/{frames} ({t_render / renders:.3f} s per render)",
+            if not args.quiet and (n % 20 == 0 or n == len(kept) - 1):
+                print(f"{PROG}: {stem}: frame {n + 1}/{len(kept)} ({t_render / renders:.3f} s per render)",
                       file=self_out, flush=True)
         _restore_stdout(redirect)
         redirect = None
@@ -916,15 +928,16 @@ def main(argv):
         meta = {
             "video": os.path.basename(final[".mp4"]), "labels": os.path.basename(final[".csv"]),
             "subject": args.subject, "split": subj["split"], "skin_tone": subj["tone"], "sign": args.sign,
-            "description": signs.DESCRIPTIONS[args.sign], "seed": args.seed, "fps": args.fps,
-            "width": args.width, "height": args.height, "size": f"{args.width}x{args.height}", "frames": frames,
+            "description": signs.DESCRIPTIONS[args.sign], "seed": args.seed, "fps": round(args.fps / args.keep_every, 4),
+            "source_fps": args.fps, "keep_every": args.keep_every,
+            "width": args.width, "height": args.height, "size": f"{args.width}x{args.height}", "frames": len(kept),
             "label_columns": "frame,right_x,right_y,left_x,left_y,face_x,face_y,face_w,face_h",
             "label_convention": "pixels, origin top-left, y down; right = signer's right (IK_wrist.R), seen on "
                                 "the image's left; wrist = forearm tail; face box = projected outline of the "
                                 "photograph's Viola-Jones box",
             "params": scene.params, "renders": renders, "render_seconds": round(t_render, 2),
             "seconds_per_render": round(t_render / max(1, renders), 4),
-            "seconds_per_frame": round(elapsed / frames, 4), "seconds": round(elapsed, 2),
+            "seconds_per_frame": round(elapsed / len(kept), 4), "seconds": round(elapsed, 2),
             "blender": bpy.app.version_string, "generator": "corpus/render_sign.py",
         }
         with open(tmp[".json"], "w") as fh:
@@ -933,7 +946,8 @@ def main(argv):
         os.replace(tmp[".csv"], final[".csv"])
         os.replace(tmp[".json"], final[".json"])
         os.replace(tmp[".mp4"], final[".mp4"])
-        print(f"{PROG}: wrote {final['.mp4']} ({frames} frames, {args.width}x{args.height} at {args.fps} fps, "
+        print(f"{PROG}: wrote {final['.mp4']} ({len(kept)} frames, {args.width}x{args.height} at "
+              f"{args.fps / args.keep_every:g} fps, "
               f"{renders} renders, {t_render / max(1, renders):.3f} s per render, {elapsed:.1f} s)", flush=True)
     finally:
         if redirect is not None:

@@ -116,7 +116,31 @@ SUBJECTS = {
     "s24": {"skin": (60, 40, 31), "tone": "deepest", "scale": 1.06, "hair": "darkbrown",
             "style": {"speed": 1.1, "amplitude": 1.0, "head": 1.0}, "split": "train",
             "outfits": [("olive", "long", "denim"), ("yellow", "short", "charcoal"), ("black", "three_quarter", "black")]},
-
+    # More training subjects (session 9), rendered keeping every third frame (make_corpus.py --keep-every 3).
+    "s25": {"skin": (238, 204, 184), "tone": "very light", "scale": 1.01, "hair": "brown",
+            "style": {"speed": 0.93, "amplitude": 1.0, "head": 1.25}, "split": "train",
+            "outfits": [("navy", "long", "khaki"), ("peach", "elbow", "charcoal"), ("green", "short", "black")]},
+    "s26": {"skin": (216, 176, 146), "tone": "light", "scale": 0.89, "hair": "black",
+            "style": {"speed": 1.1, "amplitude": 1.07, "head": 0.85}, "split": "train",
+            "outfits": [("charcoal", "short", "denim"), ("pink", "long", "black"), ("camel", "three_quarter", "khaki")]},
+    "s27": {"skin": (200, 156, 120), "tone": "olive", "scale": 1.13, "hair": "darkbrown",
+            "style": {"speed": 0.87, "amplitude": 0.96, "head": 1.05}, "split": "train",
+            "outfits": [("white", "elbow", "denim"), ("black", "short", "khaki"), ("tan", "long", "charcoal")]},
+    "s28": {"skin": (180, 128, 92), "tone": "medium", "scale": 0.97, "hair": "black",
+            "style": {"speed": 1.06, "amplitude": 1.13, "head": 0.75}, "split": "train",
+            "outfits": [("teal", "three_quarter", "black"), ("beige", "short", "denim"), ("maroon", "long", "khaki")]},
+    "s29": {"skin": (158, 108, 76), "tone": "tan", "scale": 1.04, "hair": "grey",
+            "style": {"speed": 0.96, "amplitude": 0.91, "head": 1.15}, "split": "train",
+            "outfits": [("skyblue", "short", "charcoal"), ("brown", "none", "denim"), ("purple", "long", "black")]},
+    "s30": {"skin": (128, 86, 60), "tone": "brown", "scale": 0.92, "hair": "black",
+            "style": {"speed": 1.13, "amplitude": 1.02, "head": 0.95}, "split": "train",
+            "outfits": [("yellow", "long", "black"), ("cocoa", "three_quarter", "khaki"), ("blue", "short", "denim")]},
+    "s31": {"skin": (98, 64, 46), "tone": "dark brown", "scale": 1.1, "hair": "darkbrown",
+            "style": {"speed": 0.9, "amplitude": 1.09, "head": 1.0}, "split": "train",
+            "outfits": [("red", "short", "khaki"), ("grey", "long", "charcoal"), ("orange", "elbow", "black")]},
+    "s32": {"skin": (70, 46, 35), "tone": "very dark", "scale": 0.99, "hair": "black",
+            "style": {"speed": 1.0, "amplitude": 0.97, "head": 1.1}, "split": "train",
+            "outfits": [("white", "short", "black"), ("olive", "long", "denim"), ("camel", "none", "charcoal")]},
 }
 
 

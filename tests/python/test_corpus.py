@@ -118,6 +118,28 @@ def test_the_signers_right_wrist_is_on_the_images_left(clip):
     assert max(float(r["left_x"]) - float(r["right_x"]) for r in rows) > 0.4 * WIDTH
 
 
+def test_keeping_every_third_frame_gives_every_third_label_of_the_full_clip(clip, tmp_path):
+    cv2 = pytest.importorskip("cv2")
+    _, stem = clip
+    r = render(tmp_path, "--subject", SUBJECT, "--sign", SIGN, "--seed", SEED, "--frames", FRAMES, "--width", WIDTH,
+               "--height", HEIGHT, "--fps", 15, "--keep-every", 3, "--quiet")
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    thin = tmp_path / stem.name
+    kept = list(range(0, FRAMES, 3))
+    meta = json.loads(open(f"{thin}.json").read())
+    assert (meta["fps"], meta["source_fps"], meta["keep_every"], meta["frames"]) == (5, 15, 3, len(kept))
+    full, part = labels(stem), labels(thin)
+    assert [int(r["frame"]) for r in part] == list(range(len(kept)))
+    for n, i in enumerate(kept):
+        assert {k: v for k, v in part[n].items() if k != "frame"} == {k: v for k, v in full[i].items() if k != "frame"}
+    cap = cv2.VideoCapture(f"{thin}.mp4")
+    assert round(cap.get(cv2.CAP_PROP_FPS)) == 5
+    n = 0
+    while cap.read()[0]:
+        n += 1
+    assert n == len(kept)
+
+
 def test_bad_arguments_give_one_line_and_exit_1(tmp_path):
     r = render(tmp_path / "x", "--subject", "nobody", "--sign", "Wide", "--seed", 1)
     assert r.returncode == 1
