@@ -681,6 +681,9 @@ WristPrediction WristModel::predict(const std::vector<float>& features, bool wit
   return p;
 }
 
+std::string svm_model_to_text(const svm_model* model) { return svm_to_text(model); }
+svm_model* svm_model_from_text(std::string_view text) { return svm_from_text(text); }
+
 }  // namespace sasl
 
 // ---------------------------------------------------------------------------------------------

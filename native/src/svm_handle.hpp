@@ -5,6 +5,7 @@
 
 #include <memory>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "sasl/model.hpp"
@@ -29,6 +30,12 @@ class SvmHandle {
   svm_model* model_;
   std::shared_ptr<const std::vector<svm_node>> training_nodes_;
 };
+
+// libsvm's text form of a model and back (svm_save_model / svm_load_model through an in-memory
+// file, one at a time: both switch the process locale). From text, the model owns its vectors;
+// nullptr when libsvm cannot read the text (it is not checked: for text sasl itself wrote).
+std::string svm_model_to_text(const svm_model* model);
+svm_model* svm_model_from_text(std::string_view text);
 
 // The C-SVC RBF parameters sasl trains with (libsvm's svm-train defaults for everything else).
 inline svm_parameter make_svm_parameter(const SvmParams& p, double C, double gamma, bool probability) {

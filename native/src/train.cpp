@@ -2,14 +2,21 @@
 // grid search over (log2 C, log2 gamma) as libsvm's tools/grid.py runs it (grid_search.cpp).
 //
 // Log contract: every call of `log` gets one complete line, ending in '\n'.
+#include <signal.h>
 #include <svm.h>
+#include <sys/prctl.h>
+#include <sys/wait.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <chrono>
+#include <cerrno>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <mutex>
 #include <set>
+#include <thread>
 
 #include "sasl/error.hpp"
 #include "sasl/grid_search.hpp"
@@ -147,6 +154,106 @@ WristResult train_wrist(const TrainingRows& data, const SparseRows& search_rows,
   return r;
 }
 
+// ---------------------------------------------------------------------------------------------
+// The second wrist in a child process, trained while the caller trains the first: libsvm draws the
+// folds of its probability model from the process-wide rand(), so two threads would interleave
+// their draws and the models would depend on timing; a forked child has its own copy of the
+// generator, so every run gives the same models. The child sends its model back as libsvm text
+// through a pipe and exits; it keeps the parent's signal dispositions and dies with the parent
+// (PR_SET_PDEATHSIG), so an interrupted training leaves nothing running.
+
+class ForkedWristTraining {
+ public:
+  ForkedWristTraining() = default;
+  ForkedWristTraining(const ForkedWristTraining&) = delete;
+  ForkedWristTraining& operator=(const ForkedWristTraining&) = delete;
+  ~ForkedWristTraining() {
+    if (pid_ > 0) {
+      kill(pid_, SIGKILL);
+      waitpid(pid_, nullptr, 0);
+    }
+    if (read_fd_ >= 0) close(read_fd_);
+  }
+
+  // False when no child could be started (then train in this process).
+  bool start(const TrainingRows& data, const std::vector<double>& labels, const SvmParams& params) {
+    int fds[2];
+    if (pipe(fds) != 0) return false;
+    const pid_t parent = getpid();
+    const pid_t pid = fork();
+    if (pid < 0) {
+      close(fds[0]);
+      close(fds[1]);
+      return false;
+    }
+    if (pid == 0) {
+      close(fds[0]);
+      prctl(PR_SET_PDEATHSIG, SIGKILL);
+      if (getppid() != parent) _exit(3);  // the parent died before the line above
+      int rc = 1;
+      try {
+        std::vector<svm_node*> x = data.rows;
+        std::vector<double> y = labels;
+        const svm_problem prob{static_cast<int>(y.size()), y.data(), x.data()};
+        const svm_parameter par = make_svm_parameter(params, params.C, params.gamma, params.probability);
+        svm_model* model;
+        {
+          LibsvmOutputScope quiet{LogFn{}};
+          model = svm_train(&prob, &par);
+        }
+        const std::string text = svm_model_to_text(model);
+        rc = 0;
+        for (size_t done = 0; done < text.size();) {
+          const ssize_t n = write(fds[1], text.data() + done, text.size() - done);
+          if (n <= 0) {
+            rc = 2;
+            break;
+          }
+          done += static_cast<size_t>(n);
+        }
+      } catch (...) {
+        rc = 1;
+      }
+      _exit(rc);
+    }
+    close(fds[1]);
+    pid_ = pid;
+    read_fd_ = fds[0];
+    return true;
+  }
+
+  // Waits for the child; its model, or sasl::Error when it failed.
+  std::unique_ptr<SvmHandle> finish(const char* wrist) {
+    std::string text;
+    char buf[1 << 16];
+    for (;;) {
+      const ssize_t n = read(read_fd_, buf, sizeof buf);
+      if (n > 0) {
+        text.append(buf, static_cast<size_t>(n));
+      } else if (n == 0 || errno != EINTR) {
+        break;
+      }
+    }
+    close(read_fd_);
+    read_fd_ = -1;
+    int status = 0;
+    while (waitpid(pid_, &status, 0) < 0 && errno == EINTR) {
+    }
+    pid_ = -1;
+    const std::string what = std::string("training the ") + wrist + " wrist in a child process failed";
+    if (!WIFEXITED(status) || WEXITSTATUS(status) != 0)
+      throw Error(what + (WIFSIGNALED(status) ? " (killed by signal " + std::to_string(WTERMSIG(status)) + ")"
+                                              : " (exit code " + std::to_string(WEXITSTATUS(status)) + ")"));
+    svm_model* model = text.empty() ? nullptr : svm_model_from_text(text);
+    if (!model) throw Error(what + " (its model could not be read back)");
+    return std::make_unique<SvmHandle>(model);
+  }
+
+ private:
+  pid_t pid_ = -1;
+  int read_fd_ = -1;
+};
+
 }  // namespace
 
 WristModel train_model(const std::vector<TrainingSample>& samples, const ExtractionParams& extraction,
@@ -182,8 +289,28 @@ WristModel train_model(const std::vector<TrainingSample>& samples, const Extract
   if (search.enabled)
     for (size_t i = 0; i < samples.size(); i += static_cast<size_t>(std::max(1, search.subsample)))
       search_rows.add_row(samples[i].features.data(), static_cast<int>(feature_size));
+  // Without a grid search (which keeps every core busy itself) the wrists train at once on two
+  // cores; --threads 1 (search.threads) keeps them one after the other in this process.
+  const unsigned cores = search.threads > 0 ? static_cast<unsigned>(search.threads) : std::thread::hardware_concurrency();
+  // libsvm's probability folds come from rand(): start it where a fresh process has it, so the same
+  // samples give the same model whatever ran before in this process (the CLI, a test, Blender).
+  std::srand(1);
+  ForkedWristTraining forked;
+  const bool left_forked = !search.enabled && cores >= 2 && forked.start(data, left_labels, svm);
+  if (left_forked && log) {
+    const std::set<double> classes(left_labels.begin(), left_labels.end());
+    log("training left wrist: " + std::to_string(left_labels.size()) + " samples, " + std::to_string(classes.size()) +
+        " cells, C=" + format_g(svm.C) + " gamma=" + format_g(svm.gamma) +
+        (svm.probability ? ", with probabilities" : "") + " (in a child process, beside the right wrist)\n");
+  }
   WristResult right = train_wrist(data, search_rows, right_labels, svm, search, "right", log);
-  WristResult left = train_wrist(data, search_rows, left_labels, svm, search, "left", log);
+  WristResult left;
+  if (left_forked) {
+    left.params = svm;
+    left.svm = forked.finish("left");
+  } else {
+    left = train_wrist(data, search_rows, left_labels, svm, search, "left", log);
+  }
 
   WristModel model;
   model.extraction = extraction;

@@ -501,6 +501,44 @@ TEST(Train, LibsvmOutputGoesToTheLogAsWholeLines) {
   EXPECT_TRUE(libsvm_spoke);
 }
 
+// On two cores the left wrist trains in a child process beside the right one (train.cpp). The
+// SVMs are libsvm's either way: the right one is the same model, the left one has the same support
+// vectors and cells (only its probability folds come from another stretch of rand()), and every
+// run in parallel gives the same file.
+TEST(Train, WristsTrainedAtOnceMatchOneAfterTheOtherAndRepeat) {
+  const auto samples = make_samples(40, 9);
+  sasl::GridSearch sequential, parallel;
+  sequential.threads = 1;
+  parallel.threads = 2;
+  std::vector<std::string> logged;
+  const WristModel a = train(samples, test_svm_params(), sequential);
+  const WristModel b = train(samples, test_svm_params(), parallel, [&](const std::string& l) { logged.push_back(l); });
+  const WristModel c = train(samples, test_svm_params(), parallel);
+  bool said_child = false;
+  for (const auto& l : logged) said_child |= l.find("in a child process") != std::string::npos;
+  EXPECT_TRUE(said_child);
+  EXPECT_EQ(a.support_vectors_right(), b.support_vectors_right());
+  EXPECT_EQ(a.support_vectors_left(), b.support_vectors_left());
+  for (const auto& s : samples) {
+    const auto pa = a.predict(s.features, false), pb = b.predict(s.features, false);
+    EXPECT_EQ(pa.right_cell, pb.right_cell);
+    EXPECT_EQ(pa.left_cell, pb.left_cell);
+    const auto qb = b.predict(s.features, true);
+    EXPECT_EQ(qb.left_prob.size(), 168u);
+  }
+  const fs::path dir = fs::path(::testing::TempDir());
+  const std::string tag = std::to_string(getpid());
+  a.save((dir / ("sasl_seq_" + tag + ".saslmodel")).string());
+  b.save((dir / ("sasl_par1_" + tag + ".saslmodel")).string());
+  c.save((dir / ("sasl_par2_" + tag + ".saslmodel")).string());
+  const std::string ta = read_file(dir / ("sasl_seq_" + tag + ".saslmodel"));
+  const std::string tb = read_file(dir / ("sasl_par1_" + tag + ".saslmodel"));
+  EXPECT_EQ(tb, read_file(dir / ("sasl_par2_" + tag + ".saslmodel")));
+  EXPECT_EQ(edit_section(ta, "left_svm", [](std::string) { return std::string("x\n"); }),
+            edit_section(tb, "left_svm", [](std::string) { return std::string("x\n"); }));  // all but the left SVM
+  for (const char* name : {"sasl_seq_", "sasl_par1_", "sasl_par2_"}) fs::remove(dir / (name + tag + ".saslmodel"));
+}
+
 TEST(Train, GridSearchPicksParametersThatCrossValidateWell) {
   const auto samples = make_samples(48, 6);
   sasl::GridSearch search;
