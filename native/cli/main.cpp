@@ -103,6 +103,8 @@ train options:
   --C X --gamma X                SVM parameters (default 512, 0.000122: the thesis's)
   --grid-search                  k-fold cross-validated search over log2 C and log2 gamma
   --log2c BEGIN,END,STEP --log2g BEGIN,END,STEP --folds K --threads N
+                                 (--threads: the grid search's, and without it the two wrists train
+                                 at once on 2+ threads; default all cores; 1: one after the other)
   --every N                      train on every Nth labelled frame of each input (default 1)
   --grid-every N                 grid search on every Nth training frame, final fit on all
   --mirror                       also train on every frame seen in a mirror, the wrists swapped (a
