@@ -117,15 +117,30 @@ struct WristResult {
   double cv_accuracy = -1;
 };
 
+// One SVM on all of `data` with `params`' C and gamma; libsvm's printing goes to `log`.
+svm_model* train_svm(const TrainingRows& data, const std::vector<double>& labels, const SvmParams& params,
+                     const LogFn& log) {
+  std::vector<svm_node*> x = data.rows;  // svm_problem wants non-const pointers
+  std::vector<double> y = labels;
+  const svm_problem prob{static_cast<int>(y.size()), y.data(), x.data()};
+  const svm_parameter par = make_svm_parameter(params, params.C, params.gamma, params.probability);
+  LibsvmOutputScope output(log);
+  return svm_train(&prob, &par);
+}
+
+// "training right wrist: 39176 samples, 91 cells, C=16 gamma=0.00195312, with probabilities<how>\n"
+std::string training_line(const char* wrist, const std::vector<double>& labels, const SvmParams& p, const char* how) {
+  const std::set<double> classes(labels.begin(), labels.end());
+  return std::string("training ") + wrist + " wrist: " + std::to_string(labels.size()) + " samples, " +
+         std::to_string(classes.size()) + " cells, C=" + format_g(p.C) + " gamma=" + format_g(p.gamma) +
+         (p.probability ? ", with probabilities" : "") + how + "\n";
+}
+
 // search_rows: the rows the grid search runs on, every search.subsample-th of `data`'s.
 WristResult train_wrist(const TrainingRows& data, const SparseRows& search_rows, const std::vector<double>& labels,
                         const SvmParams& svm, const GridSearch& search, const char* wrist, const LogFn& log) {
   WristResult r;
   r.params = svm;
-  std::vector<svm_node*> x = data.rows;  // svm_problem wants non-const pointers
-  std::vector<double> y = labels;
-  const svm_problem prob{static_cast<int>(y.size()), y.data(), x.data()};
-
   if (search.enabled) {
     std::vector<double> search_labels;
     const size_t step = static_cast<size_t>(std::max(1, search.subsample));
@@ -139,18 +154,8 @@ WristResult train_wrist(const TrainingRows& data, const SparseRows& search_rows,
     r.cv_accuracy = best.accuracy;
   }
 
-  const std::set<double> classes(labels.begin(), labels.end());
-  if (log)
-    log(std::string("training ") + wrist + " wrist: " + std::to_string(labels.size()) + " samples, " +
-        std::to_string(classes.size()) + " cells, C=" + format_g(r.params.C) + " gamma=" + format_g(r.params.gamma) +
-        (r.params.probability ? ", with probabilities" : "") + "\n");
-  const svm_parameter par = make_svm_parameter(r.params, r.params.C, r.params.gamma, r.params.probability);
-  svm_model* model;
-  {
-    LibsvmOutputScope output(log);
-    model = svm_train(&prob, &par);
-  }
-  r.svm = std::make_unique<SvmHandle>(model, data.nodes);
+  if (log) log(training_line(wrist, labels, r.params, ""));
+  r.svm = std::make_unique<SvmHandle>(train_svm(data, labels, r.params, log), data.nodes);
   return r;
 }
 
@@ -192,16 +197,7 @@ class ForkedWristTraining {
       if (getppid() != parent) _exit(3);  // the parent died before the line above
       int rc = 1;
       try {
-        std::vector<svm_node*> x = data.rows;
-        std::vector<double> y = labels;
-        const svm_problem prob{static_cast<int>(y.size()), y.data(), x.data()};
-        const svm_parameter par = make_svm_parameter(params, params.C, params.gamma, params.probability);
-        svm_model* model;
-        {
-          LibsvmOutputScope quiet{LogFn{}};
-          model = svm_train(&prob, &par);
-        }
-        const std::string text = svm_model_to_text(model);
+        const std::string text = svm_model_to_text(train_svm(data, labels, params, LogFn{}));
         rc = 0;
         for (size_t done = 0; done < text.size();) {
           const ssize_t n = write(fds[1], text.data() + done, text.size() - done);
@@ -297,12 +293,7 @@ WristModel train_model(const std::vector<TrainingSample>& samples, const Extract
   std::srand(1);
   ForkedWristTraining forked;
   const bool left_forked = !search.enabled && cores >= 2 && forked.start(data, left_labels, svm);
-  if (left_forked && log) {
-    const std::set<double> classes(left_labels.begin(), left_labels.end());
-    log("training left wrist: " + std::to_string(left_labels.size()) + " samples, " + std::to_string(classes.size()) +
-        " cells, C=" + format_g(svm.C) + " gamma=" + format_g(svm.gamma) +
-        (svm.probability ? ", with probabilities" : "") + " (in a child process, beside the right wrist)\n");
-  }
+  if (left_forked && log) log(training_line("left", left_labels, svm, " (in a child process, beside the right wrist)"));
   WristResult right = train_wrist(data, search_rows, right_labels, svm, search, "right", log);
   WristResult left;
   if (left_forked) {
