@@ -758,7 +758,10 @@ def test_unwritable_output_refused(quick, sasl_bin, media, features, tmp_path, t
 
 
 def start_and_stop(args, sig, after):
-    p = subprocess.Popen([str(SASL), *map(str, args)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    # A test runner started in the background by a non-interactive shell inherits SIGINT ignored,
+    # and so would sasl: give it the default action, as from an interactive terminal.
+    p = subprocess.Popen([str(SASL), *map(str, args)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     time.sleep(after)  # the model loaded, the video being analysed
     assert p.poll() is None, "finished before it could be interrupted"
     p.send_signal(sig)
