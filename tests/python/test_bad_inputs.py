@@ -762,11 +762,16 @@ def start_and_stop(args, sig, after):
     # and so would sasl: give it the default action, as from an interactive terminal.
     p = subprocess.Popen([str(SASL), *map(str, args)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                          preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    time.sleep(after)  # the model loaded, the video being analysed
-    assert p.poll() is None, "finished before it could be interrupted"
-    p.send_signal(sig)
-    p.wait(timeout=60)
-    return p.returncode
+    try:
+        time.sleep(after)  # the model loaded, the video being analysed
+        assert p.poll() is None, "finished before it could be interrupted"
+        p.send_signal(sig)
+        p.wait(timeout=60)
+        return p.returncode
+    finally:  # a failed check leaves no sasl running on (it would analyse the 10-minute clip)
+        if p.poll() is None:
+            p.kill()
+            p.wait()
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGKILL], ids=["INT", "TERM", "KILL"])
