@@ -4,6 +4,7 @@ The module is looked for, in order: next to this add-on (the installed zip ships
 ``native/``), in $SASL_NATIVE_PATH, and in the source tree's ``build/python`` (development).
 Everything else in the add-on calls the functions here and sees plain Python and NumPy values.
 """
+import gzip
 import importlib
 import os
 import sys
@@ -164,6 +165,32 @@ def load_model(path):
 
 def model_params(path):
     return dict(load_model(path).params)
+
+
+def model_header_params(path):
+    """The extraction parameters a model file was trained with, read from its header alone: loading
+    the whole model (its support vectors) takes seconds, too long for registering the add-on or
+    choosing a file. The native loader stays the judge of a model's validity (load_model)."""
+    if not path or not os.path.isfile(path):
+        raise NativeError(f"model '{path}' not found")
+    try:
+        with open(path, "rb") as raw:
+            gzipped = raw.read(2) == b"\x1f\x8b"
+        with (gzip.open(path, "rt", encoding="utf-8") if gzipped else open(path, encoding="utf-8")) as f:
+            if not f.readline().startswith("SASLMODEL "):
+                raise NativeError(f"'{path}' is not a sasl model")
+            params = {}
+            for line in f:
+                if line.startswith("extraction.") and "=" in line:
+                    name, value = line[len("extraction."):].rstrip("\n").split("=", 1)
+                    params[name] = value
+                elif line.startswith("preset="):  # the preset it was extracted under, as Model.params gives it
+                    params["preset"] = line[len("preset="):].rstrip("\n")
+                elif line.startswith(("right_svm", "left_svm")):
+                    break
+    except (OSError, UnicodeDecodeError, EOFError) as e:
+        raise NativeError(f"model '{path}' cannot be read: {e}") from None
+    return params
 
 
 def _with_cascade(params):

@@ -50,10 +50,29 @@ def _is_armature(self, obj):
     return obj.type == 'ARMATURE'
 
 
-def _param_annotations():
-    """One Blender property per native parameter, defaults from the `default` preset."""
+def _load_model_params(self, context):
+    """A model carries the parameters it was trained with (the bundled one looks 6 frames back, not
+    the preset's 2): choosing a model puts them in the panel. A model that cannot be read is left
+    to the analysis to report."""
+    from .operators import resolve_model  # operators imports this module
     try:
-        return _table_annotations(bridge.param_table(), bridge.preset_params("default"), _schedule_preview)
+        values = bridge.model_header_params(resolve_model(context, self))
+    except bridge.NativeError:
+        return
+    set_param_values(self.params, values)
+    _schedule_preview(self, context)
+
+
+def _param_annotations():
+    """One Blender property per native parameter, defaults from the bundled model (the parameters it
+    was trained with), else from the `default` preset."""
+    try:
+        defaults = bridge.preset_params("default")
+        try:
+            defaults.update(bridge.model_header_params(bridge.default_model_path()))
+        except bridge.NativeError:
+            pass
+        return _table_annotations(bridge.param_table(), defaults, _schedule_preview)
     except bridge.NativeError:
         return {}, []
 
@@ -112,8 +131,9 @@ DECODER_TABLE = []
 class SASL_PG_settings(bpy.types.PropertyGroup):
     video: StringProperty(name="Video", subtype='FILE_PATH', description="The sign video to analyse",
                           update=_schedule_preview)
-    model: StringProperty(name="Model", subtype='FILE_PATH',
-                          description="Model (.saslmodel); empty = the add-on preferences' model or the bundled default")
+    model: StringProperty(name="Model", subtype='FILE_PATH', update=_load_model_params,
+                          description="Model (.saslmodel); empty = the add-on preferences' model or the bundled default. "
+                                      "Choosing one loads the parameters it was trained with")
     preset: EnumProperty(name="Preset", items=PRESETS, default="default", update=_load_preset,
                          description="Loads a preset's values into the parameters below")
     backend: EnumProperty(name="Backend", items=_backend_items, description="CPU, or CUDA where available")

@@ -113,6 +113,9 @@ train options:
   --compress                     write the model gzip-compressed (about a quarter of the size; every
                                  reader of models takes either form)
   --info TEXT                    free text stored in the model
+  --kept-every K                 the inputs keep every K-th frame of their motion (the corpus's
+                                 make_corpus.py --keep-every K): the model records diff_span times K,
+                                 the span that looks as far back on the whole video at its own rate
   --verbose                      also show libsvm's own output
 
 grid-search options (and --log2c, --log2g, --folds, --threads, --every as for train):
@@ -367,7 +370,7 @@ std::vector<TrainingSample> load_samples(const Args& a, int every, const GridPar
 int cmd_train(const Args& a) {
   check_options(a, {"--data", "--out", "--preset", "--set", "--backend", "--preload", "--quiet", "--C", "--gamma",
                     "--grid-search", "--log2c", "--log2g", "--folds", "--threads", "--no-probability", "--info",
-                    "--verbose", "--every", "--grid-every", "--mirror", "--compress"});
+                    "--verbose", "--every", "--grid-every", "--mirror", "--compress", "--kept-every"});
   if (!a.positional.empty()) throw UsageError("sasl train takes its inputs as --data FEATURES|VIDEO LABELS");
   const auto data = a.all("--data");
   if (data.empty()) throw UsageError("sasl train needs at least one --data FEATURES|VIDEO LABELS");
@@ -390,6 +393,12 @@ int cmd_train(const Args& a) {
   const int grid_every = a.has("--grid-every") ? static_cast<int>(parse_double("--grid-every", a.get("--grid-every"))) : 1;
   if (every < 1 || grid_every < 1) throw UsageError("--every and --grid-every must be 1 or more");
   if (a.has("--grid-every") && !search.enabled) throw UsageError("--grid-every needs --grid-search");
+  int kept_every = 1;
+  if (a.has("--kept-every")) {
+    const double k = parse_double("--kept-every", a.get("--kept-every"));
+    if (k < 1 || k > 100 || k != std::floor(k)) throw UsageError("--kept-every needs a whole number from 1 to 100");
+    kept_every = static_cast<int>(k);
+  }
 
   const GridParams grid;
   ExtractionParams params;
@@ -408,6 +417,9 @@ int cmd_train(const Args& a) {
   };
   search.subsample = grid_every;
   WristModel model = train_model(samples, params, grid, svm, search, log, &report);
+  // Features of videos that keep every K-th frame saw each difference span K times as long as the
+  // same span on the whole video: the model records the span that looks as far back in time there.
+  model.extraction.diff_span *= kept_every;
   model.info = a.get("--info", "trained by sasl train on " + std::to_string(samples.size()) + " frames");
   model.save(a.get("--out"), a.has("--compress"));
   if (!quiet) {

@@ -50,6 +50,35 @@ check(handler_names(), "no frame-change handler after register()")
 registered_handlers = handler_names()
 check(len(set(registered_handlers)) == len(registered_handlers), f"a handler registered twice: {registered_handlers}")
 check(bpy.context.scene.sasl.params.skin_threshold > 0, "parameters not built from the native table")
+
+# The panel starts with the bundled model's parameters (it was trained with them), and choosing a
+# model loads its own; the header reader agrees with the native loader.
+bridge, props = common.sub(addon, "bridge"), common.sub(addon, "properties")
+bundled = bridge.default_model_path()
+header, native = bridge.model_header_params(bundled), bridge.model_params(bundled)
+check(header == native, f"header parameters differ from the loaded model's: "
+      f"{ {k: (v, native.get(k)) for k, v in header.items() if native.get(k) != v} }")
+s = bpy.context.scene.sasl
+panel = props.param_values(s.params)
+def same(panel_value, model_value):
+    try:  # Blender keeps floats in single precision
+        a, b = float(panel_value), float(model_value)
+        return abs(a - b) <= 1e-6 * max(1.0, abs(b))
+    except ValueError:
+        return str(panel_value).lower() == model_value.lower()
+
+
+differ = {k: (panel[k], v) for k, v in native.items() if k in panel and not same(panel[k], v)}
+check(s.params.diff_span == int(native["diff_span"]) and not differ, f"panel defaults are not the bundled model's: {differ}")
+import gzip, tempfile  # noqa: E401,E402
+other = os.path.join(tempfile.mkdtemp(), "other.saslmodel")
+with gzip.open(bundled, "rt") as f, open(other, "w") as g:
+    g.write(f.read().replace(f"extraction.diff_span={native['diff_span']}\n", "extraction.diff_span=3\n", 1))
+s.model = other
+check(s.params.diff_span == 3, f"choosing a model did not load its parameters: diff_span {s.params.diff_span}")
+s.model = ""
+check(s.params.diff_span == int(native["diff_span"]), f"back to the bundled model: diff_span {s.params.diff_span}")
+print(f"model parameters: bundled diff_span {native['diff_span']}, another model's loaded on choosing it")
 print(f"registered: {len(classes)} classes, handlers {handler_names()}")
 
 for round_ in (1, 2):

@@ -44,3 +44,21 @@ def test_train_then_predict_on_other_motion(sasl_bin, clips, tmp_path):
     assert total >= 100, f"only {total} wrist predictions on processed frames"
     print(f"exact {100 * exact / total:.1f}%, within one cell {100 * near / total:.1f}% of {total}")
     assert near / total >= 0.90
+
+
+def test_kept_every_records_the_difference_span_that_looks_as_far_back_on_the_whole_video(sasl_bin, clips, tmp_path):
+    # Features of a clip that keeps every third frame: the same SVMs, the model records diff_span x 3.
+    train_video, train_labels = clips["train"]
+    feats = tmp_path / "train.saslfeat"
+    run_sasl("extract", train_video, "--out", feats)
+    plain, kept = tmp_path / "plain.saslmodel", tmp_path / "kept.saslmodel"
+    common = ["--data", feats, train_labels, "--no-probability", "--quiet", "--every", "3", "--info", "same"]
+    run_sasl("train", *common, "--out", plain)
+    run_sasl("train", *common, "--out", kept, "--kept-every", "3")
+    a, b = plain.read_text().splitlines(), kept.read_text().splitlines()
+    differ = [(x, y) for x, y in zip(a, b) if x != y]
+    assert len(a) == len(b) and differ == [("extraction.diff_span=2", "extraction.diff_span=6")], differ[:5]
+    for bad in ("0", "2.5", "x", "101"):
+        r = run_sasl("train", *common, "--out", tmp_path / "bad.saslmodel", "--kept-every", bad, check=False)
+        assert r.returncode == 2 and r.stderr.startswith("sasl: --kept-every") and r.stderr.count("\n") == 1, r.stderr
+        assert not (tmp_path / "bad.saslmodel").exists()
