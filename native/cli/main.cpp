@@ -181,6 +181,17 @@ double parse_double(const std::string& name, const std::string& text) {
   return v;
 }
 
+// A whole-number option from lo to hi, or `fallback` when it is absent; `range` words the bounds
+// in the message where they need more than "lo to hi".
+int whole_option(const Args& a, const std::string& name, int lo, int hi, int fallback, const std::string& range = "") {
+  if (!a.has(name)) return fallback;
+  const double n = parse_double(name, a.get(name));
+  if (n < lo || n > hi || n != std::floor(n))
+    throw UsageError(name + " needs a whole number from " +
+                     (range.empty() ? std::to_string(lo) + " to " + std::to_string(hi) : range));
+  return static_cast<int>(n);
+}
+
 void parse_range(const std::string& name, const std::string& text, double& b, double& e, double& s) {
   std::vector<double> v;
   std::stringstream ss(text);
@@ -393,12 +404,7 @@ int cmd_train(const Args& a) {
   const int grid_every = a.has("--grid-every") ? static_cast<int>(parse_double("--grid-every", a.get("--grid-every"))) : 1;
   if (every < 1 || grid_every < 1) throw UsageError("--every and --grid-every must be 1 or more");
   if (a.has("--grid-every") && !search.enabled) throw UsageError("--grid-every needs --grid-search");
-  int kept_every = 1;
-  if (a.has("--kept-every")) {
-    const double k = parse_double("--kept-every", a.get("--kept-every"));
-    if (k < 1 || k > 100 || k != std::floor(k)) throw UsageError("--kept-every needs a whole number from 1 to 100");
-    kept_every = static_cast<int>(k);
-  }
+  const int kept_every = whole_option(a, "--kept-every", 1, 100, 1);
 
   const GridParams grid;
   ExtractionParams params;
@@ -528,12 +534,7 @@ int cmd_batch(const Args& a) {
   if (a.positional.empty()) throw UsageError("sasl batch needs at least one VIDEO");
   if (!a.has("--model")) throw UsageError("sasl batch needs --model MODEL");
   if (!a.has("--out-dir")) throw UsageError("sasl batch needs --out-dir DIR");
-  int jobs = 1;
-  if (a.has("--jobs")) {
-    const double n = parse_double("--jobs", a.get("--jobs"));
-    if (n < 1 || n > 64 || n != std::floor(n)) throw UsageError("--jobs needs a whole number from 1 to 64");
-    jobs = static_cast<int>(n);
-  }
+  const int jobs = whole_option(a, "--jobs", 1, 64, 1);
   const std::vector<std::string> workers = batch_workers(a.get("--devices", "cpu"), jobs);
   // Two videos with the same name would write the same CSV: refuse before any work.
   const std::string dir = a.get("--out-dir");
@@ -607,16 +608,8 @@ int cmd_bench(const Args& a) {
   BenchOptions o;
   o.backend = a.get("--backend", "cpu");
   o.preload = !a.has("--stream");
-  if (a.has("--repeat")) {
-    const double n = parse_double("--repeat", a.get("--repeat"));
-    if (n < 1 || n > 1000 || n != std::floor(n)) throw UsageError("--repeat needs a whole number from 1 to 1000");
-    o.repeat = static_cast<int>(n);
-  }
-  if (a.has("--batch")) {
-    const double n = parse_double("--batch", a.get("--batch"));
-    if (n < 0 || n > 64 || n != std::floor(n)) throw UsageError("--batch needs a whole number from 0 (the backend's) to 64");
-    o.max_batch = static_cast<int>(n);
-  }
+  o.repeat = whole_option(a, "--repeat", 1, 1000, o.repeat);
+  o.max_batch = whole_option(a, "--batch", 0, 64, o.max_batch, "0 (the backend's) to 64");
   o.baselines = !a.has("--no-baselines");
   o.plain_baseline = o.baselines;
   const bool quiet = a.has("--quiet");
