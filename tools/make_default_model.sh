@@ -8,11 +8,13 @@
 #   tools/make_default_model.sh [--corpus out/corpus] [--preset default] [--out models/default.saslmodel]
 #                               [--every 2] [--grid-every 4] [--log2c 3,11,2] [--log2g -15,-9,2]
 #                               [--folds 3] [--jobs N] [--features out/features]
-#                               [--C X --gamma X] [--mirror] [--videos LIST]
+#                               [--C X --gamma X] [--mirror] [--videos LIST] [--no-probability]
 #
 # --C and --gamma: train with these instead of the grid search (tools/validate_by_subject.py picks
 # them by holding training subjects out, which the grid search's frame-level folds cannot);
 # --mirror: also train on every frame seen in a mirror (sasl train --mirror).
+# --no-probability: no probability model (about 4x faster to train; the per-frame answers are the
+# same, but the viterbi and posterior decoders need probabilities): for experiments.
 # --videos LIST: only the training videos named in LIST (one stem a line, e.g. s01_Away_1), as
 # models/default.videos.txt names the shipped model's.
 # Videos rendered keeping every K-th frame (make_corpus.py --keep-every K; their .json says so) are
@@ -23,13 +25,14 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 corpus=out/corpus preset=default out="" every=2 grid_every=4 log2c=3,11,2 log2g=-15,-9,2 folds=3
-jobs=$(nproc) features=out/features C="" gamma="" mirror=() videos=""
+jobs=$(nproc) features=out/features C="" gamma="" mirror=() videos="" probability=()
 while [ $# -gt 0 ]; do
   case "$1" in
     --corpus) corpus=$2 ;; --preset) preset=$2 ;; --out) out=$2 ;; --every) every=$2 ;;
     --grid-every) grid_every=$2 ;; --log2c) log2c=$2 ;; --log2g) log2g=$2 ;; --folds) folds=$2 ;;
     --jobs) jobs=$2 ;; --features) features=$2 ;; --C) C=$2 ;; --gamma) gamma=$2 ;; --videos) videos=$2 ;;
     --mirror) mirror=(--mirror); shift; continue ;;
+    --no-probability) probability=(--no-probability); shift; continue ;;
     -h|--help) sed -n 2,22p "$0"; exit 0 ;;
     *) echo "make_default_model: unknown option $1 (see --help)" >&2; exit 2 ;;
   esac
@@ -104,8 +107,9 @@ else
   what="grid search on every $grid_every, $folds folds"
 fi
 [ ${#mirror[@]} -gt 0 ] && what="$what, mirrored"
+[ ${#probability[@]} -gt 0 ] && what="$what, no probabilities"
 [ "$kept_every" -gt 1 ] && what="$what, videos keeping every $kept_every frames"
-"$sasl" train "${data[@]}" --out "$out" --every "$every" "${how[@]}" "${mirror[@]}" --kept-every "$kept_every" --compress \
+"$sasl" train "${data[@]}" --out "$out" --every "$every" "${how[@]}" "${mirror[@]}" ${probability[@]+"${probability[@]}"} --kept-every "$kept_every" --compress \
     --info "corpus model: $count training videos of $corpus (tools/make_default_model.sh), preset $preset, every $every frames, $what" \
     | grep -v 'labelled processed frames' || { echo "make_default_model: training failed" >&2; exit 1; }
 done_at=$(date +%s)
