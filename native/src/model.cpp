@@ -13,12 +13,15 @@
 #include <charconv>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <filesystem>
+#include <future>
 #include <map>
 #include <mutex>
 #include <set>
 #include <string_view>
+#include <system_error>
 
 #include <zlib.h>
 
@@ -276,15 +279,115 @@ void check_libsvm_text(std::string_view text, int feature_size, int cell_count) 
   }
 }
 
+// svm_load_model's result, built from text that check_libsvm_text accepted: the same numbers
+// (from_chars rounds as strtod does) in libsvm's own layout (malloc'd arrays, the support vectors'
+// nodes in one block, free_sv = 1), so svm_free_and_destroy_model frees it. libsvm's reader spent
+// most of a big model's load in strtok and strtod, and needs the lock above (it switches the
+// locale and reads through a static buffer); this needs none, so both wrists load at once.
+svm_model* svm_from_checked_text(std::string_view text) {
+  struct Destroy {
+    void operator()(svm_model* m) const { svm_free_and_destroy_model(&m); }
+  };
+  auto allocate = [](size_t count, size_t size) {
+    void* p = std::calloc(count ? count : 1, size);
+    if (!p) throw std::bad_alloc();
+    return p;
+  };
+  std::unique_ptr<svm_model, Destroy> owner(static_cast<svm_model*>(allocate(1, sizeof(svm_model))));
+  svm_model& m = *owner;
+  m.param.svm_type = C_SVC;  // checked: c_svc, rbf
+  m.param.kernel_type = RBF;
+
+  // Tokens of one line, separated by spaces and tabs as libsvm's strtok(" \t") does.
+  size_t pos = 0;
+  auto next_line = [&]() {
+    const size_t end = text.find('\n', pos);
+    const std::string_view line = text.substr(pos, end - pos);
+    pos = end + 1;
+    return line;
+  };
+  auto number = [](std::string_view token) {
+    double v = 0;
+    std::from_chars(token.data(), token.data() + token.size(), v);
+    return v;
+  };
+  auto integer = [](std::string_view token) {
+    int v = 0;
+    std::from_chars(token.data(), token.data() + token.size(), v);
+    return v;
+  };
+  auto doubles = [&](const std::vector<std::string_view>& t) {
+    auto* out = static_cast<double*>(allocate(t.size() - 1, sizeof(double)));
+    for (size_t k = 1; k < t.size(); ++k) out[k - 1] = number(t[k]);
+    return out;
+  };
+  auto ints = [&](const std::vector<std::string_view>& t) {
+    auto* out = static_cast<int*>(allocate(t.size() - 1, sizeof(int)));
+    for (size_t k = 1; k < t.size(); ++k) out[k - 1] = integer(t[k]);
+    return out;
+  };
+  for (;;) {
+    const auto t = split_tokens(next_line());
+    if (t[0] == "SV") break;
+    if (t[0] == "gamma") m.param.gamma = number(t[1]);
+    else if (t[0] == "nr_class") m.nr_class = integer(t[1]);
+    else if (t[0] == "total_sv") m.l = integer(t[1]);
+    else if (t[0] == "rho") m.rho = doubles(t);
+    else if (t[0] == "probA") m.probA = doubles(t);
+    else if (t[0] == "probB") m.probB = doubles(t);
+    else if (t[0] == "label") m.label = ints(t);
+    else if (t[0] == "nr_sv") m.nSV = ints(t);
+  }
+
+  const int coefficients = m.nr_class - 1;
+  const size_t vectors = static_cast<size_t>(m.l);
+  m.sv_coef = static_cast<double**>(allocate(static_cast<size_t>(coefficients), sizeof(double*)));
+  for (int k = 0; k < coefficients; ++k) m.sv_coef[k] = static_cast<double*>(allocate(vectors, sizeof(double)));
+  m.SV = static_cast<svm_node**>(allocate(vectors, sizeof(svm_node*)));
+  // One node per feature (each has one colon) and a terminator per vector, as libsvm counts them.
+  const size_t nodes = static_cast<size_t>(std::count(text.begin() + static_cast<std::ptrdiff_t>(pos), text.end(), ':')) + vectors;
+  auto* node = static_cast<svm_node*>(allocate(nodes, sizeof(svm_node)));
+  m.free_sv = 1;
+  if (vectors > 0) m.SV[0] = node;  // owned from here on (freed through SV[0])
+  for (size_t s = 0; s < vectors; ++s) {
+    const std::string_view line = next_line();
+    m.SV[s] = node;
+    size_t i = 0;
+    int k = 0;
+    while (i < line.size()) {
+      while (i < line.size() && (line[i] == ' ' || line[i] == '\t')) ++i;
+      size_t j = i;
+      while (j < line.size() && line[j] != ' ' && line[j] != '\t') ++j;
+      if (j > i) {
+        const std::string_view token = line.substr(i, j - i);
+        if (k < coefficients) {
+          m.sv_coef[k++][s] = number(token);
+        } else {
+          const size_t colon = token.find(':');
+          node->index = integer(token.substr(0, colon));
+          node->value = number(token.substr(colon + 1));
+          ++node;
+        }
+      }
+      i = j;
+    }
+    (node++)->index = -1;
+  }
+  return owner.release();
+}
+
 // Loads one section; the checks after loading repeat what matters for predict() through libsvm's
 // own accessors, so that a libsvm which parses differently cannot slip past.
 std::unique_ptr<SvmHandle> load_section(std::string_view text, const char* name, int feature_size, int cell_count) {
+  std::unique_ptr<SvmHandle> handle;
   try {
     check_libsvm_text(text, feature_size, cell_count);
+    handle = std::make_unique<SvmHandle>(svm_from_checked_text(text));
   } catch (const Error& e) {
     throw Error(std::string(name) + " section: " + e.what());
+  } catch (const std::bad_alloc&) {
+    throw Error(std::string(name) + " section: not enough memory for its " + std::to_string(text.size()) + " bytes");
   }
-  auto handle = std::make_unique<SvmHandle>(svm_from_text(text));
   const svm_model* m = handle->get();
   if (!m) throw Error(std::string("libsvm could not read the ") + name + " section");
   if (svm_get_svm_type(m) != C_SVC) throw Error(std::string(name) + " section: not a C-SVC model");
@@ -654,8 +757,17 @@ WristModel WristModel::load_from_memory(std::string_view file_data, const std::s
     m.info = h.has("info") ? h.take("info") : "";
     h.expect_empty();
     if (m.feature_size() < 1) throw Error("no features (feature_width x feature_height is 0)");
-    m.right_ = load_section(parts.right_svm, "right_svm", m.feature_size(), m.grid.cell_count());
-    m.left_ = load_section(parts.left_svm, "left_svm", m.feature_size(), m.grid.cell_count());
+    // The wrists' sections are independent: read them at once (a big model takes seconds).
+    const int features = m.feature_size(), cells = m.grid.cell_count();
+    auto load_left = [&parts, features, cells] { return load_section(parts.left_svm, "left_svm", features, cells); };
+    std::future<std::unique_ptr<SvmHandle>> left;
+    try {
+      left = std::async(std::launch::async, load_left);
+    } catch (const std::system_error&) {  // no thread to be had: one after the other
+      left = std::async(std::launch::deferred, load_left);
+    }
+    m.right_ = load_section(parts.right_svm, "right_svm", features, cells);
+    m.left_ = left.get();
     return m;
   } catch (const Error& e) {
     throw Error("model file '" + path + "': " + e.what());
@@ -683,6 +795,10 @@ WristPrediction WristModel::predict(const std::vector<float>& features, bool wit
 
 std::string svm_model_to_text(const svm_model* model) { return svm_to_text(model); }
 svm_model* svm_model_from_text(std::string_view text) { return svm_from_text(text); }
+svm_model* svm_model_from_checked_text(std::string_view text, int feature_size, int cell_count) {
+  check_libsvm_text(text, feature_size, cell_count);
+  return svm_from_checked_text(text);
+}
 
 }  // namespace sasl
 

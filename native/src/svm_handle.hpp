@@ -36,6 +36,9 @@ class SvmHandle {
 // nullptr when libsvm cannot read the text (it is not checked: for text sasl itself wrote).
 std::string svm_model_to_text(const svm_model* model);
 svm_model* svm_model_from_text(std::string_view text);
+// The model files' reader: the text checked as a model section (sasl::Error if it is not one), then
+// the svm_model svm_load_model would give, built without libsvm's reader (no lock; faster).
+svm_model* svm_model_from_checked_text(std::string_view text, int feature_size, int cell_count);
 
 // The C-SVC RBF parameters sasl trains with (libsvm's svm-train defaults for everything else).
 inline svm_parameter make_svm_parameter(const SvmParams& p, double C, double gamma, bool probability) {

@@ -12,6 +12,8 @@
 #include "sasl/analysis.hpp"
 #include "sasl/error.hpp"
 #include "sasl/model.hpp"
+#include "svm_handle.hpp"
+#include "test_paths.hpp"
 
 namespace {
 
@@ -259,6 +261,66 @@ TEST_F(Model, SaveLoadRoundTrip) {
     EXPECT_EQ(a.left_prob, b.left_prob);
     EXPECT_EQ(a.right_conf, b.right_conf);
   }
+}
+
+// The model reader builds libsvm's svm_model itself (native/src/model.cpp): every field must be the
+// one svm_load_model gives for the same text, the numbers to the bit.
+void expect_same_svm(const svm_model* ours, const svm_model* libsvm, const std::string& what) {
+  SCOPED_TRACE(what);
+  ASSERT_NE(ours, nullptr);
+  ASSERT_NE(libsvm, nullptr);
+  EXPECT_EQ(ours->param.svm_type, libsvm->param.svm_type);
+  EXPECT_EQ(ours->param.kernel_type, libsvm->param.kernel_type);
+  EXPECT_EQ(ours->param.gamma, libsvm->param.gamma);
+  ASSERT_EQ(ours->nr_class, libsvm->nr_class);
+  ASSERT_EQ(ours->l, libsvm->l);
+  EXPECT_EQ(ours->free_sv, 1);
+  const int k = ours->nr_class, pairs = k * (k - 1) / 2;
+  EXPECT_EQ(std::vector<int>(ours->label, ours->label + k), std::vector<int>(libsvm->label, libsvm->label + k));
+  EXPECT_EQ(std::vector<int>(ours->nSV, ours->nSV + k), std::vector<int>(libsvm->nSV, libsvm->nSV + k));
+  EXPECT_EQ(std::vector<double>(ours->rho, ours->rho + pairs), std::vector<double>(libsvm->rho, libsvm->rho + pairs));
+  ASSERT_EQ(ours->probA == nullptr, libsvm->probA == nullptr);
+  if (ours->probA) {
+    EXPECT_EQ(std::vector<double>(ours->probA, ours->probA + pairs), std::vector<double>(libsvm->probA, libsvm->probA + pairs));
+    EXPECT_EQ(std::vector<double>(ours->probB, ours->probB + pairs), std::vector<double>(libsvm->probB, libsvm->probB + pairs));
+  }
+  long mismatches = 0, nodes = 0;
+  for (int s = 0; s < ours->l; ++s) {
+    for (int c = 0; c < k - 1; ++c) mismatches += ours->sv_coef[c][s] != libsvm->sv_coef[c][s];
+    const svm_node *a = ours->SV[s], *b = libsvm->SV[s];
+    for (; a->index != -1 && b->index != -1; ++a, ++b, ++nodes) mismatches += a->index != b->index || a->value != b->value;
+    mismatches += a->index != b->index;  // one ended before the other
+  }
+  EXPECT_EQ(mismatches, 0) << "of " << nodes << " nodes and " << static_cast<long>(ours->l) * (k - 1) << " coefficients";
+}
+
+TEST_F(Model, ReaderBuildsTheSvmLibsvmReads) {
+  WristModel plain = train(*training_, [] {
+    sasl::SvmParams p = test_svm_params();
+    p.probability = false;
+    return p;
+  }());
+  std::vector<std::pair<std::string, const WristModel*>> models = {{"trained, probabilities", model_},
+                                                                   {"trained, none", &plain}};
+  // The bundled model too: big (tens of thousands of vectors), trained on real renders.
+  const std::string bundled_path = sasl_test::source_dir() + "/models/default.saslmodel";
+  std::unique_ptr<WristModel> bundled;
+  if (fs::exists(bundled_path)) {
+    bundled = std::make_unique<WristModel>(WristModel::load(bundled_path));
+    models.emplace_back("bundled", bundled.get());
+  }
+  for (const auto& [what, model] : models) {
+    for (const svm_model* svm : {model->right(), model->left()}) {
+      const std::string text = sasl::svm_model_to_text(svm);
+      svm_model* ours = sasl::svm_model_from_checked_text(text, model->feature_size(), model->grid.cell_count());
+      svm_model* theirs = sasl::svm_model_from_text(text);
+      expect_same_svm(ours, theirs, what);
+      svm_free_and_destroy_model(&ours);
+      svm_free_and_destroy_model(&theirs);
+    }
+  }
+  // Text that is not a model section is refused before anything is built.
+  EXPECT_THROW(sasl::svm_model_from_checked_text("svm_type c_svc\nSV\n", 1200, 168), sasl::Error);
 }
 
 // sasl train --compress: a gzip file, about a quarter of the text, loading to the same model.
