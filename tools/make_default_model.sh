@@ -13,8 +13,9 @@
 # --C and --gamma: train with these instead of the grid search (tools/validate_by_subject.py picks
 # them by holding training subjects out, which the grid search's frame-level folds cannot);
 # --mirror: also train on every frame seen in a mirror (sasl train --mirror).
-# --no-probability: no probability model (about 4x faster to train; the per-frame answers are the
-# same, but the viterbi and posterior decoders need probabilities): for experiments.
+# --no-probability: no probability model, for experiments: about 5x faster to train, the same SVMs,
+# but each frame's cell is then libsvm's vote rather than its most probable cell (they differ on a
+# few frames), and the viterbi and posterior decoders need probabilities.
 # --videos LIST: only the training videos named in LIST (one stem a line, e.g. s01_Away_1), as
 # models/default.videos.txt names the shipped model's.
 # Videos rendered keeping every K-th frame (make_corpus.py --keep-every K; their .json says so) are
