@@ -344,11 +344,12 @@ svm_model* svm_from_checked_text(std::string_view text) {
   m.sv_coef = static_cast<double**>(allocate(static_cast<size_t>(coefficients), sizeof(double*)));
   for (int k = 0; k < coefficients; ++k) m.sv_coef[k] = static_cast<double*>(allocate(vectors, sizeof(double)));
   m.SV = static_cast<svm_node**>(allocate(vectors, sizeof(svm_node*)));
+  m.free_sv = 1;
+  if (vectors == 0) return owner.release();  // libsvm frees SV[0] only when there are vectors
   // One node per feature (each has one colon) and a terminator per vector, as libsvm counts them.
   const size_t nodes = static_cast<size_t>(std::count(text.begin() + static_cast<std::ptrdiff_t>(pos), text.end(), ':')) + vectors;
   auto* node = static_cast<svm_node*>(allocate(nodes, sizeof(svm_node)));
-  m.free_sv = 1;
-  if (vectors > 0) m.SV[0] = node;  // owned from here on (freed through SV[0])
+  m.SV[0] = node;  // owned from here on (freed through SV[0])
   for (size_t s = 0; s < vectors; ++s) {
     const std::string_view line = next_line();
     m.SV[s] = node;

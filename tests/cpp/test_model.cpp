@@ -300,8 +300,11 @@ TEST_F(Model, ReaderBuildsTheSvmLibsvmReads) {
     p.probability = false;
     return p;
   }());
-  std::vector<std::pair<std::string, const WristModel*>> models = {{"trained, probabilities", model_},
-                                                                   {"trained, none", &plain}};
+  auto one_cell_samples = make_samples(16, 4);  // the left wrist's SVM: one class, no vectors
+  for (auto& s : one_cell_samples) s.left_cell = 100;
+  const WristModel one_cell = train(one_cell_samples);
+  std::vector<std::pair<std::string, const WristModel*>> models = {
+      {"trained, probabilities", model_}, {"trained, none", &plain}, {"one cell for the left wrist", &one_cell}};
   // The bundled model too: big (tens of thousands of vectors), trained on real renders.
   const std::string bundled_path = sasl_test::source_dir() + "/models/default.saslmodel";
   std::unique_ptr<WristModel> bundled;
