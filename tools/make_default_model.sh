@@ -110,7 +110,7 @@ fi
 [ ${#mirror[@]} -gt 0 ] && what="$what, mirrored"
 [ ${#probability[@]} -gt 0 ] && what="$what, no probabilities"
 [ "$kept_every" -gt 1 ] && what="$what, videos keeping every $kept_every frames"
-"$sasl" train "${data[@]}" --out "$out" --every "$every" "${how[@]}" "${mirror[@]}" ${probability[@]+"${probability[@]}"} --kept-every "$kept_every" --compress \
+"$sasl" train "${data[@]}" --out "$out" --every "$every" "${how[@]}" "${mirror[@]}" "${probability[@]}" --kept-every "$kept_every" --compress \
     --info "corpus model: $count training videos of $corpus (tools/make_default_model.sh), preset $preset, every $every frames, $what" \
     | grep -v 'labelled processed frames' || { echo "make_default_model: training failed" >&2; exit 1; }
 done_at=$(date +%s)

@@ -298,7 +298,6 @@ svm_model* svm_from_checked_text(std::string_view text) {
   m.param.svm_type = C_SVC;  // checked: c_svc, rbf
   m.param.kernel_type = RBF;
 
-  // Tokens of one line, separated by spaces and tabs as libsvm's strtok(" \t") does.
   size_t pos = 0;
   auto next_line = [&]() {
     const size_t end = text.find('\n', pos);
@@ -306,14 +305,15 @@ svm_model* svm_from_checked_text(std::string_view text) {
     pos = end + 1;
     return line;
   };
+  // The text was checked, so every token parses.
   auto number = [](std::string_view token) {
     double v = 0;
-    std::from_chars(token.data(), token.data() + token.size(), v);
+    parse_number(token, v);
     return v;
   };
   auto integer = [](std::string_view token) {
     int v = 0;
-    std::from_chars(token.data(), token.data() + token.size(), v);
+    parse_integer(token, v);
     return v;
   };
   auto doubles = [&](const std::vector<std::string_view>& t) {
@@ -351,26 +351,13 @@ svm_model* svm_from_checked_text(std::string_view text) {
   auto* node = static_cast<svm_node*>(allocate(nodes, sizeof(svm_node)));
   m.SV[0] = node;  // owned from here on (freed through SV[0])
   for (size_t s = 0; s < vectors; ++s) {
-    const std::string_view line = next_line();
+    const auto t = split_tokens(next_line());
     m.SV[s] = node;
-    size_t i = 0;
-    int k = 0;
-    while (i < line.size()) {
-      while (i < line.size() && (line[i] == ' ' || line[i] == '\t')) ++i;
-      size_t j = i;
-      while (j < line.size() && line[j] != ' ' && line[j] != '\t') ++j;
-      if (j > i) {
-        const std::string_view token = line.substr(i, j - i);
-        if (k < coefficients) {
-          m.sv_coef[k++][s] = number(token);
-        } else {
-          const size_t colon = token.find(':');
-          node->index = integer(token.substr(0, colon));
-          node->value = number(token.substr(colon + 1));
-          ++node;
-        }
-      }
-      i = j;
+    for (int k = 0; k < coefficients; ++k) m.sv_coef[k][s] = number(t[static_cast<size_t>(k)]);
+    for (size_t k = static_cast<size_t>(coefficients); k < t.size(); ++k, ++node) {
+      const size_t colon = t[k].find(':');
+      node->index = integer(t[k].substr(0, colon));
+      node->value = number(t[k].substr(colon + 1));
     }
     (node++)->index = -1;
   }
