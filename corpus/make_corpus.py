@@ -79,6 +79,25 @@ def plan(subject_ids, sign_names, reps, free):
     return jobs
 
 
+def only_videos(jobs, spec):
+    """The jobs named by --videos (stems, comma-separated or @FILE), in plan order."""
+    if spec.startswith("@"):
+        try:
+            with open(spec[1:]) as fh:
+                names = [ln.strip() for ln in fh if ln.strip()]
+        except OSError as exc:
+            raise Failure(f"cannot read the video list {spec[1:]}: {exc.strerror}") from None
+    else:
+        names = [v.strip() for v in spec.split(",") if v.strip()]
+    wanted = set(names)
+    planned = {stem(*j[:3]) for j in jobs}
+    unknown = sorted(wanted - planned)
+    if unknown:
+        raise Failure(f"{len(unknown)} named video(s) not in the plan of these subjects, signs, --reps and --free: "
+                      f"{', '.join(unknown[:5])}{' ...' if len(unknown) > 5 else ''}")
+    return [j for j in jobs if stem(*j[:3]) in wanted]
+
+
 def stem(subject, sign, seed):
     return f"{subject}_{sign}_{seed}"
 
@@ -140,6 +159,8 @@ def do_render(args, subject_ids, sign_names):
         raise Failure(f"blender not found ({args.blender}); apt install blender")
     os.makedirs(args.out, exist_ok=True)
     jobs = plan(subject_ids, sign_names, args.reps, args.free)
+    if args.videos is not None:
+        jobs = only_videos(jobs, args.videos)
     todo = [j for j in jobs if args.force or not complete(args.out, stem(*j[:3]))]
     done = len(jobs) - len(todo)
     if args.limit is not None:
@@ -312,6 +333,9 @@ def main(argv):
     p.add_argument("--reps", type=int, default=3, help="repetitions (seeds 1..N) per subject and sign (default 3)")
     p.add_argument("--free", type=int, default=4, help="free-motion videos (sign Free, seeds 1..N) per subject "
                                                           "(default 4)")
+    p.add_argument("--videos", metavar="STEMS",
+                   help="only these videos of the plan: comma-separated stems (s11_Cracker_2) or @FILE with one "
+                        "stem per line (with --force: render exactly these again)")
     p.add_argument("--limit", type=int, help="render at most this many videos")
     p.add_argument("--frames", type=int, help="frames per video (default: from each sign's timing; for quick samples)")
     p.add_argument("--keep-every", type=int, default=1, metavar="K",

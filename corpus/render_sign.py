@@ -48,6 +48,9 @@ sys.path.insert(0, os.path.join(ROOT, "avatar"))
 sys.path.insert(0, HERE)
 
 PROG = "render_sign"
+# how far behind the body's centre plane (metres, towards the wall) every part of a background
+# object stays; the avatar reaches 0.14 m behind it (0.14 in front)
+BODY_CLEARANCE_M = 0.15
 
 
 class Failure(Exception):
@@ -361,6 +364,7 @@ class Scene:
                         tile=rng.uniform(1.0, 3.0))
         n_clutter = rng.randint(5, 16) if kind in ("cluttered", "room") else 0
         skin_like = 0
+        self.clutter_refitted = 0
         for k in range(n_clutter):
             colour = self._random_colour(rng)
             if rng.random() < 0.3:
@@ -368,6 +372,7 @@ class Scene:
                 skin_like += 1
             self._primitive(k, rng, wall_y, colour)
         self.params["background"].update({"objects": n_clutter, "skin_coloured_objects": skin_like,
+                                          "objects_refitted": self.clutter_refitted,
                                           "textured": tex is not None})
         self._lighting()
 
@@ -492,8 +497,20 @@ class Scene:
         y = rng.uniform(0.3, max(0.35, wall_y - 0.1))
         half = 0.6 + 0.45 * y
         obj.location = Vector((rng.uniform(-half, half), y, rng.uniform(0.5, 2.3)))
-        obj.scale = (sx, sy, sz)
         obj.rotation_euler = (rng.uniform(-0.2, 0.2), rng.uniform(-0.2, 0.2), rng.uniform(-math.pi, math.pi))
+        # The whole object, not only its centre, stays behind the body: a metre-wide panel turned
+        # towards the camera used to reach in front of the face (s11_Cracker_2). An object that
+        # stays behind keeps its draw, so those renders are unchanged; one that reaches forward moves
+        # back, and where the wall is too near for that it shrinks until it sits half in the wall
+        # (pushed behind the wall it would vanish).
+        turn = obj.rotation_euler.to_matrix()
+        reach = -min(0.0, min((turn @ Vector((v.co.x * sx, v.co.y * sy, v.co.z * sz))).y for v in me.vertices))
+        if reach > 0.0 and y - reach < BODY_CLEARANCE_M:
+            fit = min(1.0, (wall_y - 0.05 - BODY_CLEARANCE_M) / reach)
+            sx, sy, sz = sx * fit, sy * fit, sz * fit
+            obj.location.y = max(y, BODY_CLEARANCE_M + reach * fit)
+            self.clutter_refitted += 1
+        obj.scale = (sx, sy, sz)
 
     def _lighting(self):
         rng, sc = self.rng, self.sc

@@ -149,6 +149,42 @@ def test_bad_arguments_give_one_line_and_exit_1(tmp_path):
     assert not (tmp_path / "x").exists()
 
 
+def test_background_objects_stay_behind_the_body(tmp_path):
+    """Every part of every clutter object lies behind the avatar's back, also for scenes whose drawn
+    object would reach in front of the face (s11_Cracker_2's turned panel, s11_Away_1's rod) or whose
+    wall is too near to move it back (s11_Cracker_1)."""
+    import render_sign
+    jobs = ["s11,Cracker,2", "s11,Away,1", "s11,Cracker,1", "s05,Wide,3", "s20,Run,2", "s31,Free,1"]
+    out = tmp_path / "probe.json"
+    cmd = ["blender", "-b", "--factory-startup", "--python-exit-code", "1", "-P",
+           str(ROOT / "tests" / "python" / "corpus_clutter_probe.py"), "--", str(out), *jobs]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    scenes = json.loads(out.read_text())
+    assert sum(len(s["clutter_front"]) for s in scenes.values()) > 20
+    assert scenes["s11,Cracker,2"]["refitted"] > 0 and scenes["s11,Cracker,1"]["wall"] < 0.7
+    for job, s in scenes.items():
+        assert s["body_back"] < render_sign.BODY_CLEARANCE_M, job
+        for front in s["clutter_front"]:
+            assert front >= render_sign.BODY_CLEARANCE_M - 1e-4, (job, front)
+            assert front < s["wall"], (job, front)          # in front of the wall, not hidden behind it
+
+
+def test_make_corpus_renders_only_the_named_videos(tmp_path):
+    cmd = [sys.executable, str(CORPUS / "make_corpus.py"), "--out", str(tmp_path / "c"), "--subjects", "s11",
+           "--dry-run", "--force", "--videos"]
+    r = subprocess.run(cmd + ["s11_Cracker_2,s11_Free_1"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert [ln.split()[0] for ln in r.stdout.splitlines() if ln.startswith("  ")] == ["s11_Cracker_2", "s11_Free_1"]
+    listed = tmp_path / "list.txt"
+    listed.write_text("s11_Away_1\n\ns11_Nope_1\ns12_Away_1\n")
+    r = subprocess.run(cmd + [f"@{listed}"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 1 and "Traceback" not in r.stderr
+    assert "2 named video(s) not in the plan" in r.stderr and "s11_Nope_1" in r.stderr, r.stderr
+    r = subprocess.run(cmd + [f"@{tmp_path / 'missing.txt'}"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 1 and "cannot read the video list" in r.stderr, r.stderr
+
+
 # ---------------------------------------------------------------------------------------------
 # no Blender needed
 
