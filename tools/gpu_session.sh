@@ -1,6 +1,7 @@
 #!/bin/bash
 # One GPU-machine session's checks and figures in one call (device time is scarce; each step has
-# its own time limit so a slow step cannot starve the ones after it). Binaries built elsewhere.
+# its own time limit so a slow step cannot starve the ones after it; the CUDA tests take about 6
+# minutes, most of it libsvm checking the bundled model). Binaries built elsewhere.
 #   LD_LIBRARY_PATH=$PWD/.carry/lib tools/gpu_session.sh [BUILD_DIR]
 # Steps: the card; the CUDA test suite with the GPU cascade (tools/run_cuda_tests.sh, including the
 # out-of-memory tests); the benchmark table (tools/gpu_bench.sh, real clip); the several-videos
@@ -26,7 +27,7 @@ date -u
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader
 echo "host: $(nproc) cores, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ //'), load $(cut -d' ' -f1 /proc/loadavg)"
 
-step 180 cuda_tests env OUT="$out/cuda" bash tools/run_cuda_tests.sh "$build" --gpu-faces
+step 420 cuda_tests env OUT="$out/cuda" bash tools/run_cuda_tests.sh "$build" --gpu-faces
 grep -E '^\[(cuda-oom|cuda-classifier)\]|^\[  (PASSED|FAILED|SKIPPED) |Failure|identical|DIFFER|^== done' "$out/cuda_tests.txt" | head -40
 grep -E '^\[cuda-vs-cpu\]' "$out/cuda_tests.txt" | head -40
 
