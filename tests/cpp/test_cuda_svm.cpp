@@ -282,8 +282,10 @@ TEST_F(CudaSvmGpu, BundledDefaultModelMatchesLibsvm) {
   const std::string path = sasl_test::source_dir() + "/models/default.saslmodel";
   if (!std::filesystem::exists(path)) GTEST_SKIP() << path << " not found";
   const sasl::WristModel model = sasl::WristModel::load(path);
-  expect_gpu_matches_libsvm(model.right(), queries(9, 1000, 43, 9), "default model, right wrist");
-  expect_gpu_matches_libsvm(model.left(), queries(9, 1000, 44, 9), "default model, left wrist");
+  // 250 rows a wrist: libsvm's own prediction over the bundled model's 37,000 support vectors is
+  // the slow side (1,000 rows took five minutes on the GPU machine)
+  expect_gpu_matches_libsvm(model.right(), queries(9, 250, 43, 9), "default model, right wrist");
+  expect_gpu_matches_libsvm(model.left(), queries(9, 250, 44, 9), "default model, left wrist");
 }
 
 #endif  // __has_include("svm_gpu.hpp")
