@@ -504,11 +504,11 @@ class Scene:
         # back, and where the wall is too near for that it shrinks until it sits half in the wall
         # (pushed behind the wall it would vanish).
         turn = obj.rotation_euler.to_matrix()
-        reach = -min(0.0, min((turn @ Vector((v.co.x * sx, v.co.y * sy, v.co.z * sz))).y for v in me.vertices))
-        if reach > 0.0 and y - reach < BODY_CLEARANCE_M:
+        reach = -min((turn @ Vector((v.co.x * sx, v.co.y * sy, v.co.z * sz))).y for v in me.vertices)
+        if y - reach < BODY_CLEARANCE_M:          # y >= 0.3, so reach > 0.15 here
             fit = min(1.0, (wall_y - 0.05 - BODY_CLEARANCE_M) / reach)
             sx, sy, sz = sx * fit, sy * fit, sz * fit
-            obj.location.y = max(y, BODY_CLEARANCE_M + reach * fit)
+            obj.location.y = BODY_CLEARANCE_M + reach * fit
             self.clutter_refitted += 1
         obj.scale = (sx, sy, sz)
 
@@ -605,6 +605,15 @@ class Scene:
 # animation
 
 LINEAR = "LINEAR"
+
+
+def build_scene(args, workdir):
+    """The avatar dressed and scaled for args' subject, and the world around it (no camera yet)."""
+    scene = Scene(args)
+    scene.dress(workdir)
+    scene.apply_scale()
+    scene.environment(workdir)
+    return scene
 
 
 def _fcurves(action, data_path, n, group):
@@ -823,10 +832,7 @@ def main(argv):
     redirect = None
     try:
         subj = subjects.get(args.subject)
-        scene = Scene(args)
-        scene.dress(workdir)
-        scene.apply_scale()
-        scene.environment(workdir)
+        scene = build_scene(args, workdir)
         scene.camera(args.width, args.height)
 
         perf_rng = random.Random(f"perf|{args.subject}|{args.sign}|{args.seed}")

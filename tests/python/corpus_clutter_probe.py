@@ -28,10 +28,7 @@ for job in argv[1:]:
     args = render_sign.parse_args(["--subject", subject, "--sign", sign, "--seed", seed, "--out", "unused"])
     workdir = tempfile.mkdtemp()
     try:
-        scene = render_sign.Scene(args)
-        scene.dress(workdir)
-        scene.apply_scale()
-        scene.environment(workdir)
+        scene = render_sign.build_scene(args, workdir)
     finally:
         shutil.rmtree(workdir)
     bpy.context.view_layer.update()
