@@ -68,14 +68,26 @@ def variant(subject, sign, seed):
             return fps, w, h
 
 
-def plan(subject_ids, sign_names, reps, free):
+# Seeds of the real look (--look real) start here, so its videos never share a name with the standard ones.
+REAL_LOOK_SEED0 = 100
+
+
+def real_variant(subject, sign, seed):
+    """(fps, width, height) of a real-look video: 25 or 30 frames/s, as real recordings are, at
+    640x480, 640x360 or 320x240."""
+    rng = random.Random(f"real-variant|{subject}|{sign}|{seed}")
+    return rng.choice((25, 30)), *rng.choice(((640, 480), (640, 360), (320, 240)))
+
+
+def plan(subject_ids, sign_names, reps, free, look="standard"):
     jobs = []
+    seed0, var = (REAL_LOOK_SEED0, real_variant) if look == "real" else (0, variant)
     for s in subject_ids:
         for sign in sign_names:
-            for seed in range(1, reps + 1):
-                jobs.append((s, sign, seed) + variant(s, sign, seed))
-        for seed in range(1, free + 1):
-            jobs.append((s, signs.FREE, seed) + variant(s, signs.FREE, seed))
+            for seed in range(seed0 + 1, seed0 + reps + 1):
+                jobs.append((s, sign, seed) + var(s, sign, seed))
+        for seed in range(seed0 + 1, seed0 + free + 1):
+            jobs.append((s, signs.FREE, seed) + var(s, signs.FREE, seed))
     return jobs
 
 
@@ -106,11 +118,11 @@ def complete(out, st):
     return all(os.path.exists(os.path.join(out, st + ext)) for ext in (".mp4", ".csv", ".json"))
 
 
-def render_one(job, out, blender, timeout, frames=None, keep_every=1):
+def render_one(job, out, blender, timeout, frames=None, keep_every=1, look="standard"):
     subject, sign, seed, fps, w, h = job
     cmd = [blender, "-b", "--factory-startup", "--python-exit-code", "1", "-P", RENDER, "--", "--subject", subject,
            "--sign", sign, "--seed", str(seed), "--out", out, "--fps", str(fps), "--width", str(w), "--height", str(h),
-           "--quiet", "--keep-every", str(keep_every)] + (["--frames", str(frames)] if frames else [])
+           "--quiet", "--keep-every", str(keep_every), "--look", look] + (["--frames", str(frames)] if frames else [])
     t0 = time.time()
     try:
         r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
@@ -158,7 +170,7 @@ def do_render(args, subject_ids, sign_names):
     if not os.path.exists(blender):
         raise Failure(f"blender not found ({args.blender}); apt install blender")
     os.makedirs(args.out, exist_ok=True)
-    jobs = plan(subject_ids, sign_names, args.reps, args.free)
+    jobs = plan(subject_ids, sign_names, args.reps, args.free, args.look)
     if args.videos is not None:
         jobs = only_videos(jobs, args.videos)
     todo = [j for j in jobs if args.force or not complete(args.out, stem(*j[:3]))]
@@ -174,7 +186,8 @@ def do_render(args, subject_ids, sign_names):
     failed = 0
     t0 = time.time()
     with ThreadPoolExecutor(max_workers=args.jobs) as pool:
-        futures = [pool.submit(render_one, j, args.out, blender, args.timeout, args.frames, args.keep_every) for j in todo]
+        futures = [pool.submit(render_one, j, args.out, blender, args.timeout, args.frames, args.keep_every,
+                               args.look) for j in todo]
         for n, fut in enumerate(as_completed(futures), 1):
             job, ok, msg, secs = fut.result()
             name = stem(*job[:3])
@@ -341,6 +354,9 @@ def main(argv):
     p.add_argument("--keep-every", type=int, default=1, metavar="K",
                    help="keep every K-th frame of each video (render_sign.py --keep-every; default 1: all): "
                         "training data at a K-th of the cost")
+    p.add_argument("--look", choices=("standard", "real"), default="standard",
+                   help="real: videos that look as real recordings mostly do (render_sign.py --look real; seeds "
+                        f"from {REAL_LOOK_SEED0 + 1}, 25 or 30 frames/s)")
     p.add_argument("--force", action="store_true", help="render again videos that exist")
     p.add_argument("--dry-run", action="store_true", help="list what would be rendered")
     p.add_argument("--check", action="store_true", help="check the corpus instead of rendering")

@@ -97,6 +97,15 @@ def _seed(text):
     return v
 
 
+# How a video looks (--look). 'real' is what real sign-language recordings mostly show, measured on
+# public clips in face-detector box widths: the picture's bottom edge 2.5-3.5 box widths below the
+# face centre (the corpus's standard framing: about 4.1), long sleeves, mostly dark, and a head that
+# hardly moves, so that the hands are the only moving skin.
+LOOKS = ("standard", "real")
+REAL_DARK_SHIRTS = ("black", "charcoal", "navy", "maroon", "brown", "cocoa", "purple", "teal", "grey", "green")
+HAAR_PER_FACE = 1.2   # the detector's box width over the face unit on the avatar (corpus/README.md)
+
+
 def parse_args(argv):
     import signs
     import subjects
@@ -114,6 +123,9 @@ def parse_args(argv):
                    help="keep every K-th frame of the video at --fps (default 1: all); the file then has fps/K "
                         "frames per second; the motion and motion blur are those of --fps (cheap training data: "
                         "the frames a classifier trained on every K-th frame sees, at a K-th of the cost)")
+    p.add_argument("--look", choices=LOOKS, default="standard",
+                   help="standard: the corpus's varied scenes; real: as real sign recordings mostly look (long, "
+                        "mostly dark sleeves, framed from the chest or waist up, a still head; corpus/README.md)")
     p.add_argument("--blur", choices=("auto", "off", "on"), default="auto",
                    help="motion blur by averaged sub-frames: from the seed (auto), never, or always")
     p.add_argument("--save-blend", action="store_true", help="also save DIR/<stem>.blend (for inspection)")
@@ -186,6 +198,12 @@ class Scene:
         skin = jitter_rgb(rng, subj["skin"], 0.025)      # a little day-to-day variation
         outfit = subj["outfits"][rng.randrange(len(subj["outfits"]))]
         shirt_name, sleeve, trousers_name = outfit
+        if self.args.look == "real":
+            # own draws, so the standard look's choices above stay as they were
+            look_rng = random.Random(f"look|{self.args.subject}|{self.args.sign}|{self.args.seed}")
+            sleeve = "wrist" if look_rng.random() < 0.85 else sleeve
+            if look_rng.random() < 0.8:
+                shirt_name = look_rng.choice(REAL_DARK_SHIRTS)
         shirt = jitter_rgb(rng, subjects.COLOURS[shirt_name], 0.05)
         trousers = jitter_rgb(rng, subjects.COLOURS[trousers_name], 0.05)
         hair = jitter_rgb(rng, subjects.HAIR[subj["hair"]], 0.05)
@@ -200,6 +218,7 @@ class Scene:
                                                           "trousers": trousers_name},
                             "shirt_rgb": list(shirt), "hair_rgb": list(hair)})
         self._set_sleeves(subjects.SLEEVES[sleeve] + rng.uniform(-0.015, 0.015) if sleeve != "none" else 0.0)
+        self.params["look"] = self.args.look
         self._remove_face_features()
         tex = facetex.make_face_texture(skin)
         self._add_face_patch(tex, workdir)
@@ -326,6 +345,23 @@ class Scene:
         self.face = obj
         # face-box outline in the patch's local (rest) coordinates, on the face's front plane
         self.face_box_local = [(x, self.av["face_centre"][1], z) for x, z in facetex.face_box_points()]
+
+    def enlarge_head(self):
+        """Real look: the head (and the face on it) 1.15-1.3 times larger about the neck. Real people's
+        faces are larger against their shoulders than the avatar's (shoulders 1.46 detector-box widths
+        wide on a real signer, 1.89 on the avatar), so with the avatar's head the same hand position is
+        further from the face in face widths. Signs stay in body units (animate()); the camera frames
+        the face as it now is (cam_fw, cam_face_z)."""
+        self.cam_fw, self.cam_face_z = self.fw, self.face_z
+        if self.args.look != "real":
+            return
+        look_rng = random.Random(f"look-head|{self.args.subject}|{self.args.sign}|{self.args.seed}")
+        k = look_rng.uniform(1.15, 1.3)
+        self.arm.pose.bones["head"].scale = (k, k, k)
+        neck_z = (self.arm.matrix_world @ self.arm.data.bones["head"].head_local).z
+        self.cam_fw = self.fw * k
+        self.cam_face_z = neck_z + k * (self.face_z - neck_z)
+        self.params["head_scale"] = round(k, 3)
 
     def _head_centre(self):
         from mathutils import Vector
@@ -558,8 +594,12 @@ class Scene:
         from mathutils import Vector
         rng, sc = self.rng, self.sc
         cam = self.av["camera"]
-        fw = self.fw
-        if height >= 400:
+        fw = self.cam_fw
+        if self.args.look == "real":
+            look_rng = random.Random(f"look-camera|{self.args.subject}|{self.args.sign}|{self.args.seed}")
+            top = look_rng.uniform(1.2, 2.0)
+            vis_h = top + look_rng.uniform(2.5, 3.5) * HAAR_PER_FACE
+        elif height >= 400:
             top = rng.uniform(1.25, 1.9)
             vis_h = rng.uniform(max(5.4, top + 4.2), 7.8)
         else:
@@ -572,7 +612,7 @@ class Scene:
         elev = rng.uniform(-0.12, 0.2)                 # camera height relative to the face (m)
         lateral = rng.uniform(-0.15, 0.15)             # camera position off the midline (m)
         roll = math.radians(rng.gauss(0.0, 1.5))
-        face = Vector((0.0, self.face_y, self.face_z))
+        face = Vector((0.0, self.face_y, self.cam_face_z))
         pos = face + Vector((lateral, -dist, elev))
         aim = face + Vector((-off_x * fw, 0.0, -(0.5 * vis_h - top) * fw))
         d = aim - pos
@@ -612,6 +652,7 @@ def build_scene(args, workdir):
     scene = Scene(args)
     scene.dress(workdir)
     scene.apply_scale()
+    scene.enlarge_head()
     scene.environment(workdir)
     return scene
 
@@ -664,6 +705,8 @@ def animate(scene, perf, times, fps):
         _key(_fcurves(act, "location", 3, "location"), times, vals)
     # head motion and body sway on the armature's bones
     head_amp = scene.subject["style"].get("head", 1.0) * rng.uniform(0.3, 1.2)
+    if scene.args.look == "real":
+        head_amp *= 0.3   # real signers keep the head nearly still
     yaw, pitch, tilt = _Wobble(rng, 6.0 * head_amp), _Wobble(rng, 4.0 * head_amp), _Wobble(rng, 3.0 * head_amp)
     sway_x, sway_z = _Wobble(rng, 1.5, 0.05, 0.4), _Wobble(rng, 2.0, 0.05, 0.4)
     arm = scene.arm

@@ -18,7 +18,7 @@ too, from very light to the darkest).
 
 # Sleeve lengths, as the distance (metres, at body scale 1) from the shoulder joint along the arm
 # where the sleeve ends; the arm is 0.55 m long to the wrist. 'none' is a sleeveless top.
-SLEEVES = {"none": 0.0, "short": 0.132, "elbow": 0.27, "three_quarter": 0.40, "long": 0.50}
+SLEEVES = {"none": 0.0, "short": 0.132, "elbow": 0.27, "three_quarter": 0.40, "long": 0.50, "wrist": 0.545}
 
 # Clothing colours (sRGB 0-255). Black and skin-like tones are included on purpose: black tops break
 # hue-only skin detection (near-black pixels have arbitrary hue) and skin-coloured clothes are

@@ -9,6 +9,7 @@
 #                               [--every 2] [--grid-every 4] [--log2c 3,11,2] [--log2g -15,-9,2]
 #                               [--folds 3] [--jobs N] [--features out/features]
 #                               [--C X --gamma X] [--mirror] [--videos LIST] [--no-probability]
+#                               [--set NAME=VALUE ...]
 #
 # --C and --gamma: train with these instead of the grid search (tools/validate_by_subject.py picks
 # them by holding training subjects out, which the grid search's frame-level folds cannot);
@@ -16,6 +17,8 @@
 # --no-probability: no probability model, for experiments: about 5x faster to train, the same SVMs,
 # but each frame's cell is then libsvm's vote rather than its most probable cell (they differ on a
 # few frames), and the viterbi and posterior decoders need probabilities.
+# --set NAME=VALUE: an extraction parameter for the features (sasl extract --set; the model records
+# it, so every user of the model extracts the same way); the features go to a folder of their own.
 # --videos LIST: only the training videos named in LIST (one stem a line, e.g. s01_Away_1), as
 # models/default.videos.txt names the shipped model's.
 # Videos rendered keeping every K-th frame (make_corpus.py --keep-every K; their .json says so) are
@@ -26,12 +29,13 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 corpus=out/corpus preset=default out="" every=2 grid_every=4 log2c=3,11,2 log2g=-15,-9,2 folds=3
-jobs=$(nproc) features=out/features C="" gamma="" mirror=() videos="" probability=()
+jobs=$(nproc) features=out/features C="" gamma="" mirror=() videos="" probability=() sets=()
 while [ $# -gt 0 ]; do
   case "$1" in
     --corpus) corpus=$2 ;; --preset) preset=$2 ;; --out) out=$2 ;; --every) every=$2 ;;
     --grid-every) grid_every=$2 ;; --log2c) log2c=$2 ;; --log2g) log2g=$2 ;; --folds) folds=$2 ;;
     --jobs) jobs=$2 ;; --features) features=$2 ;; --C) C=$2 ;; --gamma) gamma=$2 ;; --videos) videos=$2 ;;
+    --set) sets+=(--set "$2") ;;
     --mirror) mirror=(--mirror); shift; continue ;;
     --no-probability) probability=(--no-probability); shift; continue ;;
     -h|--help) sed -n 2,22p "$0"; exit 0 ;;
@@ -52,6 +56,9 @@ sasl=${SASL_BIN:-build/bin/sasl}
 [ -f "$corpus/index.csv" ] || { echo "make_default_model: no $corpus/index.csv (render the corpus: corpus/README.md)" >&2; exit 1; }
 
 featdir=$features/$preset
+if [ ${#sets[@]} -gt 0 ]; then
+  featdir=$featdir-$(printf '%s\n' "${sets[@]}" | grep -v '^--set$' | tr '\n=' '_-' | tr -cd 'A-Za-z0-9_.-')
+fi
 mkdir -p "$featdir"
 [ -z "$videos" ] || [ -f "$videos" ] || { echo "make_default_model: --videos $videos: no such file" >&2; exit 1; }
 # Training videos only, as "video labels" per line; the last line: the frames kept (1, or K).
@@ -88,11 +95,12 @@ count=$(printf '%s\n' "$list" | grep -c . || true)
 echo "make_default_model: $count training videos, preset $preset, features in $featdir"
 
 start=$(date +%s)
-export sasl featdir preset
+extract_sets="${sets[*]}"
+export sasl featdir preset extract_sets
 printf '%s\n' "$list" | cut -d' ' -f1 | xargs -P "$jobs" -I{} sh -c '
   f="$featdir/$(basename "{}" .mp4).saslfeat"
   # Reused only when newer than its video (a video rendered again is extracted again).
-  { [ -s "$f" ] && [ "$f" -nt "{}" ]; } || "$sasl" extract "{}" --preset "$preset" --out "$f" --quiet || { echo "extract failed: {}" >&2; exit 255; }'
+  { [ -s "$f" ] && [ "$f" -nt "{}" ]; } || "$sasl" extract "{}" --preset "$preset" $extract_sets --out "$f" --quiet || { echo "extract failed: {}" >&2; exit 255; }'
 extracted=$(date +%s)
 echo "make_default_model: features extracted in $((extracted - start)) s"
 

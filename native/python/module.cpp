@@ -217,6 +217,37 @@ PYBIND11_MODULE(_core, m) {
         return g;
       })
       .def_property_readonly("info", [](const WristModel& w) { return w.info; })
+      .def(
+          "predict",
+          [](const WristModel& w, py::array_t<float, py::array::c_style | py::array::forcecast> features,
+             bool probability) {
+            const int n_features = w.feature_size();
+            if (features.ndim() != 2 || features.shape(1) != n_features)
+              throw Error("predict: features must be an (n, " + std::to_string(n_features) + ") array of values in [0, 1]");
+            const int n = static_cast<int>(features.shape(0));
+            if (probability && !w.has_probabilities())
+              throw Error("predict: this model has no probability estimates (trained with --no-probability)");
+            std::vector<WristPrediction> out;
+            {
+              py::gil_scoped_release release;
+              out = make_cpu_classifier(w)->predict(features.data(), n, probability);
+            }
+            py::array_t<int32_t> right(n), left(n);
+            for (int i = 0; i < n; ++i) right.mutable_at(i) = out[i].right_cell, left.mutable_at(i) = out[i].left_cell;
+            py::dict d;
+            d["right_cell"] = right, d["left_cell"] = left;
+            if (probability) {
+              const int cells = w.grid.cell_count();
+              py::array_t<double> rp({n, cells}), lp({n, cells});
+              for (int i = 0; i < n; ++i)
+                for (int c = 0; c < cells; ++c) rp.mutable_at(i, c) = out[i].right_prob[c], lp.mutable_at(i, c) = out[i].left_prob[c];
+              d["right_prob"] = rp, d["left_prob"] = lp;
+            }
+            return d;
+          },
+          py::arg("features"), py::arg("probability") = true,
+          "Both wrists' cells (and with probability, per-cell probabilities) for n feature vectors "
+          "(an (n, feature_size) array, values in [0, 1], as analyse(with_features=True) returns them / 255)")
       .def_property_readonly("support_vectors", [](const WristModel& w) {
         return py::make_tuple(w.support_vectors_right(), w.support_vectors_left());
       });

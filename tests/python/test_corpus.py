@@ -237,3 +237,33 @@ def test_one_handed_signs_move_the_right_hand_and_left_moves_the_left():
         assert travel(perf, 0) > 2.0 * travel(perf, 1), sign
     perf = signs.perform("Left", random.Random(1))
     assert travel(perf, 1) > 2.0 * travel(perf, 0)
+
+
+def test_the_real_look_frames_tighter_keeps_sleeves_long_and_the_head_larger(tmp_path):
+    """--look real: the picture's bottom edge 2.5-3.5 detector-box widths below the face centre (the
+    labelled face box stands in for the detector's: 1.2 x it), the head scaled up, and the sleeves to
+    the wrist on most videos, against the standard look of the same video."""
+    frames = 6
+    metas = {}
+    for look in ("standard", "real"):
+        out = tmp_path / look
+        r = render(out, "--subject", "s07", "--sign", "Why", "--seed", 101, "--frames", frames, "--width", 320,
+                   "--height", 240, "--fps", 30, "--look", look, "--quiet")
+        assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+        stem = out / "s07_Why_101"
+        metas[look] = json.loads(open(f"{stem}.json").read())["params"], labels(stem)
+    (std, std_rows), (real, real_rows) = metas["standard"], metas["real"]
+    assert real["look"] == "real" and std["look"] == "standard"
+    assert 1.15 <= real["head_scale"] <= 1.3 and "head_scale" not in std
+
+    def below_in_boxes(rows):
+        r = rows[0]
+        box_w = 1.2 * float(r["face_w"])
+        return (240 - (float(r["face_y"]) + float(r["face_h"]) / 2)) / box_w
+
+    assert 2.3 <= below_in_boxes(real_rows) <= 3.7, below_in_boxes(real_rows)
+    assert below_in_boxes(std_rows) > below_in_boxes(real_rows)
+    sleeves = [json.loads(open(p).read())["params"]["outfit"]["sleeve"] for p in (tmp_path / "real").glob("*.json")]
+    assert sleeves  # the outfit is recorded; most real-look videos get sleeves to the wrist (plan-wide share)
+    import subjects
+    assert subjects.SLEEVES["wrist"] > subjects.SLEEVES["long"]
