@@ -5,11 +5,14 @@
     /usr/bin/python3 tools/evaluate.py CORPUS_DIR --model default=M1 --model mod=M2 --model orig=M3
     /usr/bin/python3 tools/evaluate.py VIDEO LABELS [VIDEO LABELS ...] --model M [--presets default,mod]
     /usr/bin/python3 tools/evaluate.py --video V [--video V2 ...] --model M --report DIR   (no labels)
+    /usr/bin/python3 tools/evaluate.py --real DIR --model M [--model NAME=M2] [--clips a,b] --report OUT
+                                       (real footage: DIR/<clip>.mp4 with DIR/labels/<clip>.csv; tools/real_eval.py)
 
 Options: --split test|train|all (corpus folders only; default test, the held-out subjects),
 --subjects s02,s09, --signs Wide,Bye,Free, --limit N (videos), --backend cpu|cuda, --jobs N,
 --set NAME=VALUE (extraction parameter), --decoder none,viterbi,posterior,smooth, --sigma S, --smooth-window W,
---montage N (frames), --seed N (montage sampling), --report DIR, --quiet.
+--montage N (frames), --seed N (montage sampling), --report DIR, --quiet; with --real also --clips a,b,c and
+--fallback frame|none.
 
 Per video and preset the video goes through sasl.analyse (the same pipeline as `sasl predict`).
 The true cell of a processed frame is sasl.pixel_to_cell(labelled wrist pixel, the face box the
@@ -519,11 +522,11 @@ def true_cells(sasl, grid, lab, face):
     return r, l
 
 
-def evaluate_video(sasl, item, preset, model, model_preset, opts):
-    """One video under one preset: analyse it, pair processed frames with labels, decode.
-
-    Returns a dict with the frame counts, face detection counts, and per processed labelled frame:
-    frame numbers, face boxes used, true cells, and the cells of every decoder."""
+def analyse_video(sasl, item, preset, model, model_preset, opts):
+    """One video under one preset through sasl.analyse, every decoder of opts run over its processed
+    frames. Returns a dict: out (frame and face counts, fps, size, seconds), pf (the processed frame
+    numbers), decoded ({decoder: {wrist: cells per processed frame}}), and per video frame: faces
+    (detections), found, used (the face box each frame was processed with; width 0 where none), n."""
     grid = Grid.of_model(model)
     try:
         r = sasl.analyse(item["video"], model, preset="" if preset == model_preset else preset,
@@ -559,6 +562,17 @@ def evaluate_video(sasl, item, preset, model, model_preset, opts):
                 cells[w] = decode(dec, raw[w], prob[w], pf, grid, out["fps"], opts["sigma"], opts["window"],
                                   opts["jump"])
         decoded[dec] = cells
+    return {"out": out, "pf": pf, "decoded": decoded, "faces": faces, "found": found, "used": used, "n": n}
+
+
+def evaluate_video(sasl, item, preset, model, model_preset, opts):
+    """One video under one preset: analyse it, pair processed frames with labels, decode.
+
+    Returns a dict with the frame counts, face detection counts, and per processed labelled frame:
+    frame numbers, face boxes used, true cells, and the cells of every decoder."""
+    grid = Grid.of_model(model)
+    a = analyse_video(sasl, item, preset, model, model_preset, opts)
+    out, pf, decoded, faces, found, used, n = (a[k] for k in ("out", "pf", "decoded", "faces", "found", "used", "n"))
     if item["labels"] is None:
         out.update(frame=pf, face=used[pf], pred=decoded, labelled=False)
         return out
@@ -833,12 +847,12 @@ def detail_table(kind, rows, with_faces):
 
 # -------------------------------------------------------------------------------------- pictures
 
-def atomic_imwrite(path, img):
+def atomic_imwrite(path, img, params=None):
     import cv2
     d, base = os.path.split(path)
     tmp = os.path.join(d, f".{base}.tmp-{os.getpid()}.png")
     try:
-        if not cv2.imwrite(tmp, img):
+        if not cv2.imwrite(tmp, img, params or []):
             raise EvalError(f"cannot write '{path}'")
         os.replace(tmp, path)
     finally:
@@ -1069,7 +1083,8 @@ def build_parser():
                    "montage of predicted cells")
     p.add_argument("--model", action="append",
                    help="M.saslmodel (its own preset) or PRESET=M.saslmodel, one per preset")
-    p.add_argument("--presets", help="with one --model M: evaluate it under these presets (comma-separated)")
+    p.add_argument("--presets", "--preset", dest="presets",
+                   help="with one --model M: evaluate it under these presets (comma-separated)")
     p.add_argument("--split", choices=("test", "train", "all"), default="test",
                    help="corpus folder: which subjects (default test = the held-out ones)")
     p.add_argument("--subjects", help="only these subjects (comma-separated)")
@@ -1083,10 +1098,19 @@ def build_parser():
     p.add_argument("--jump", type=float, default=0.01, help="Viterbi: probability of a jump to any cell (default 0.01)")
     p.add_argument("--smooth-window", type=int, default=5,
                    help="smooth decoder: window in processed frames (default 5)")
-    p.add_argument("--montage", type=int, default=16, help="frames in the montage (default 16; 0: none)")
+    p.add_argument("--montage", type=int, default=None,
+                   help="frames in the montage (default 16; 0: none); with --real: frames per clip (default 4)")
     p.add_argument("--seed", type=int, default=1, help="montage sampling seed")
     p.add_argument("--report", help="write report.md, report.json and the PNGs into this folder")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    g = p.add_argument_group("real footage (tools/real_eval.py, docs/accuracy.md)")
+    g.add_argument("--real", metavar="DIR", help="score every DIR/<clip>.mp4 against DIR/labels/<clip>.csv (wrist "
+                   "pixels; empty = unlabelled), unprocessed frames holding the last prediction")
+    g.add_argument("--clips", help="with --real: only these clips (comma-separated stems)")
+    g.add_argument("--fallback", choices=("frame", "none"), default=None,
+                   help="with --real, for a clip where no face is ever found: 'frame' (default) scores its labels "
+                        "in a grid spanning the frame's width from its top edge; 'none' leaves it without true "
+                        "cells (every entry a miss, no baseline)")
     return p
 
 
@@ -1112,7 +1136,17 @@ def jsonable(v):
 
 def run(argv=None):
     """The command; returns (exit code, report dict). Raises EvalError for bad input."""
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.real is not None:
+        if HERE not in sys.path:
+            sys.path.insert(0, HERE)
+        import real_eval
+        return real_eval.run_real(parser, args, argv)
+    if args.clips is not None or args.fallback is not None:
+        parser.error("--clips and --fallback go with --real DIR")
+    if args.montage is None:
+        args.montage = 16
     sasl = import_sasl()
     decoders = parse_list(args.decoder) or ["none"]
     for d in decoders:
@@ -1281,4 +1315,5 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
+    sys.modules.setdefault("evaluate", sys.modules[__name__])  # real_eval's `import evaluate`: this very module
     sys.exit(main())
