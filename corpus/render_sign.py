@@ -879,7 +879,7 @@ def main(argv):
         scene.camera(args.width, args.height)
 
         perf_rng = random.Random(f"perf|{args.subject}|{args.sign}|{args.seed}")
-        perf = signs.perform(args.sign, perf_rng, subj["style"])
+        perf = signs.perform(args.sign, perf_rng, subj["style"], args.look)
         frames = args.frames or signs.natural_frames(perf, args.fps, perf_rng)
         perf.fit(frames / args.fps, perf_rng)
 

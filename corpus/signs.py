@@ -199,9 +199,10 @@ class Performance:
         return r, l
 
 
-def perform(sign, rng, style=None):
+def perform(sign, rng, style=None, look="standard"):
     """Build one performance of sign (canonical name) with the variation drawn from rng (a random.Random).
-    style: the subject's {'speed', 'amplitude'} biases."""
+    style: the subject's {'speed', 'amplitude'} biases. look 'real': Free moves as real signing does
+    (_signing_motion) instead of over the whole reachable space."""
     style = style or {}
     sign = canonical(sign)
     speed = style.get("speed", 1.0) * rng.uniform(0.78, 1.28)
@@ -377,6 +378,9 @@ def perform(sign, rng, style=None):
             R.move(half, j(on, 0.04))
             R.move(half, j(off, 0.04))
         R.hold(d(0.1, 0.35))
+    elif sign == FREE and look == "real":
+        _signing_motion(R, L, rng, d)
+        sync()
     elif sign == FREE:
         _free_motion(R, rng, d, side=-1.0)
         _free_motion(L, rng, d, side=1.0)
@@ -414,6 +418,57 @@ def _free_motion(path, rng, d, side):
         path.move(d(0.35, 1.1), p)
         if rng.random() < 0.3:
             path.hold(d(0.1, 0.5))
+
+
+def _reachable(p, side):
+    shoulder = (SHOULDER_R[0] * -side, SHOULDER_R[1], SHOULDER_R[2])
+    return 1.0 < math.dist(p, shoulder) < REACH * 0.97
+
+
+def _clear_of_face(a, b):
+    return not any(_near_face(tuple(a[i] + (b[i] - a[i]) * k / 6.0 for i in range(3))) for k in range(7))
+
+
+def _signing_motion(R, L, rng, d):
+    """Both hands moving as real signing mostly does (public sign-language clips, in face units): in
+    the signing space in front of the chest, often together near the midline, one hand up beside the
+    face or chin now and then, and short spells at rest; moves of 0.25-0.8 s with holds."""
+    target_time = R.t + rng.uniform(4.0, 7.5)
+    while R.t < target_time:
+        for _ in range(100):
+            mode = rng.random()
+            if mode < 0.35:     # together in front of the chest
+                c = (rng.uniform(-0.7, 0.7), rng.uniform(-1.9, -1.1), rng.uniform(-2.9, -1.3))
+                gap = rng.uniform(0.25, 0.8)
+                pr = (c[0] - gap, c[1] + rng.gauss(0, 0.1), c[2] + rng.gauss(0, 0.2))
+                pl = (c[0] + gap, c[1] + rng.gauss(0, 0.1), c[2] + rng.gauss(0, 0.2))
+            elif mode < 0.75:   # apart, each hand anywhere in the signing space
+                pr = (-rng.uniform(-0.5, 2.4), rng.uniform(-2.0, -0.9), rng.uniform(-3.3, -0.6))
+                pl = (rng.uniform(-0.5, 2.4), rng.uniform(-2.0, -0.9), rng.uniform(-3.3, -0.6))
+            elif mode < 0.9:    # one hand up beside the face or the chin, the other lower
+                up = (rng.uniform(1.05, 1.6), rng.uniform(-1.2, -0.6), rng.uniform(-1.3, 0.4))
+                low = (rng.uniform(0.3, 1.8), rng.uniform(-1.8, -1.0), rng.uniform(-3.4, -1.8))
+                if rng.random() < 0.6:
+                    pr, pl = mirror(up), low
+                else:
+                    pr, pl = mirror(low), up
+            else:               # at rest, low (below a tight frame's bottom edge)
+                pr = (REST_R[0] + rng.gauss(0, 0.2), REST_R[1] + rng.gauss(0, 0.1), REST_R[2] + rng.gauss(0, 0.2))
+                pl = (-REST_R[0] + rng.gauss(0, 0.2), REST_R[1] + rng.gauss(0, 0.1), REST_R[2] + rng.gauss(0, 0.2))
+            if (_reachable(pr, -1.0) and _reachable(pl, 1.0) and _clear_of_face(R.pos, pr)
+                    and _clear_of_face(L.pos, pl)):
+                break
+        else:
+            pr, pl = R.pos, L.pos
+        dur = d(0.25, 0.8)
+        R.move(dur, pr)
+        L.move(dur * rng.uniform(0.9, 1.1), pl)
+        L.wait_until(R.t)
+        R.wait_until(L.t)
+        if rng.random() < 0.35:
+            hold = d(0.1, 0.6)
+            R.hold(hold)
+            L.hold(hold)
 
 
 def natural_frames(perf, fps, rng):

@@ -267,3 +267,28 @@ def test_the_real_look_frames_tighter_keeps_sleeves_long_and_the_head_larger(tmp
     assert sleeves  # the outfit is recorded; most real-look videos get sleeves to the wrist (plan-wide share)
     import subjects
     assert subjects.SLEEVES["wrist"] > subjects.SLEEVES["long"]
+
+
+def test_real_look_free_motion_stays_in_the_signing_space_clear_of_the_face():
+    """Free under --look real (signs._signing_motion): every wrist reachable and hardly ever in front of
+    the face; more of the time in the signing space (chest to chin height) than the standard Free
+    motion's spread over everything the arm can reach; the standard Free motion is unchanged."""
+    import signs
+    in_space = {"standard": [], "real": []}
+    near_face = []
+    for seed in range(12):
+        for look in ("standard", "real"):
+            perf = signs.perform("Free", random.Random(seed), {"speed": 1.0, "amplitude": 1.0}, look)
+            for k in range(int(perf.duration * 20)):
+                for side, p in zip((-1.0, 1.0), perf.at(k / 20.0)):
+                    if look == "real":
+                        near_face.append(signs._near_face(p))
+                    shoulder = (signs.SHOULDER_R[0] * -side, signs.SHOULDER_R[1], signs.SHOULDER_R[2])
+                    assert math.dist(p, shoulder) <= signs.REACH + 0.3, (look, seed, p)
+                    in_space[look].append(-3.3 <= p[2] <= -0.5 and abs(p[0]) <= 2.6)
+    share = {look: sum(v) / len(v) for look, v in in_space.items()}
+    assert sum(near_face) / len(near_face) < 0.02   # only the smooth drift reaches in, and the ceiling holds it
+    assert share["real"] > 0.6 and share["real"] > share["standard"] + 0.1, share   # rest before and after counts
+    a = signs.perform("Free", random.Random(3), {}, "standard")
+    b = signs.perform("Free", random.Random(3), {})
+    assert [a.at(t / 10.0) for t in range(50)] == [b.at(t / 10.0) for t in range(50)]
