@@ -25,7 +25,8 @@ import math
 SIGNS = ("Away", "Bye", "Cracker", "Curtains", "Dress", "Eat", "Left", "Light", "Love", "Right", "Run", "We",
          "Why", "Wide")
 FREE = "Free"
-ALL = SIGNS + (FREE,)
+ONE_HAND = "OneHand"   # rendered only when asked for (make_corpus.py --signs OneHand)
+ALL = SIGNS + (FREE, ONE_HAND)
 
 DESCRIPTIONS = {  # thesis Table 5.6
     "Away": "Move the right hand to and fro away from right side of the body.",
@@ -43,6 +44,7 @@ DESCRIPTIONS = {  # thesis Table 5.6
     "Why": "Move right hand to the left side of the chest and tap twice against chest.",
     "Wide": "Raise right and left hand away from the sides of the body.",
     FREE: "Free random arm motion over the pose space (not a sign).",
+    ONE_HAND: "Free signing with the right hand while the left one rests (not a sign).",
 }
 
 # Rest position of the right wrist, in face units: a little above the avatar's built rest pose
@@ -378,6 +380,9 @@ def perform(sign, rng, style=None, look="standard"):
             R.move(half, j(on, 0.04))
             R.move(half, j(off, 0.04))
         R.hold(d(0.1, 0.35))
+    elif sign == ONE_HAND:
+        _signing_motion(R, L, rng, d, one_hand=True)
+        sync()
     elif sign == FREE and look == "real":
         _signing_motion(R, L, rng, d)
         sync()
@@ -429,15 +434,26 @@ def _clear_of_face(a, b):
     return not any(_near_face(tuple(a[i] + (b[i] - a[i]) * k / 6.0 for i in range(3))) for k in range(7))
 
 
-def _signing_motion(R, L, rng, d):
+def _signing_motion(R, L, rng, d, one_hand=False):
     """Both hands moving as real signing mostly does (public sign-language clips, in face units): in
     the signing space in front of the chest, often together near the midline, one hand up beside the
-    face or chin now and then, and short spells at rest; moves of 0.25-0.8 s with holds."""
+    face or chin now and then, and short spells at rest; moves of 0.25-0.8 s with holds. one_hand:
+    the right hand signs alone (in the signing space, beside the face, at the midline) while the left
+    stays near its rest pose, as in much one-handed signing (mirrored training covers the left hand)."""
     target_time = R.t + rng.uniform(4.0, 7.5)
+    left_rest = L.pos
     while R.t < target_time:
         for _ in range(100):
             mode = rng.random()
-            if mode < 0.35:     # together in front of the chest
+            if one_hand:
+                pl = (left_rest[0] + rng.gauss(0, 0.08), left_rest[1] + rng.gauss(0, 0.05), left_rest[2] + rng.gauss(0, 0.08))
+                if mode < 0.55:
+                    pr = (-rng.uniform(-0.5, 2.4), rng.uniform(-2.0, -0.9), rng.uniform(-3.3, -0.6))
+                elif mode < 0.8:
+                    pr = (-rng.uniform(1.05, 1.6), rng.uniform(-1.2, -0.6), rng.uniform(-1.3, 0.4))
+                else:
+                    pr = (rng.uniform(-0.6, 0.6), rng.uniform(-1.9, -1.1), rng.uniform(-2.9, -1.3))
+            elif mode < 0.35:     # together in front of the chest
                 c = (rng.uniform(-0.7, 0.7), rng.uniform(-1.9, -1.1), rng.uniform(-2.9, -1.3))
                 gap = rng.uniform(0.25, 0.8)
                 pr = (c[0] - gap, c[1] + rng.gauss(0, 0.1), c[2] + rng.gauss(0, 0.2))
