@@ -44,8 +44,10 @@ ExtractionParams ExtractionParams::for_preset(Preset preset) {
     p.motion_fill = 15;
     p.diff_span = 2;
     p.scale_to_face = true;
-    p.erode_size = 5;
-    p.open_size = 7;
+    // No erosion and a small opening: real signers' hands in long sleeves are the only moving skin,
+    // a thin region the 5 px erosion and 7 px opening halved (docs/parameters.md).
+    p.erode_size = 0;
+    p.open_size = 3;
     p.dilate_size = 13;
     p.min_motion_pixels = 3000;
     p.face_size_window = 15;

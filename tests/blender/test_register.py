@@ -95,7 +95,7 @@ for round_ in (1, 2):
         pass
     addon.register()  # again: must work, and the parameters must come back
     s = bpy.context.scene.sasl
-    check(hasattr(bpy.types.Scene, "sasl") and s.params.erode_size > 0, f"round {round_}: register() again failed")
+    check(hasattr(bpy.types.Scene, "sasl") and s.params.dilate_size > 0, f"round {round_}: register() again failed")
     check(handler_names() == registered_handlers, f"round {round_}: handlers {handler_names()}, first time {registered_handlers}")
     check(bpy.ops.sasl.reset_params() == {'FINISHED'}, f"round {round_}: operator after re-register failed")
     s.params.erode_size = 3

@@ -405,11 +405,15 @@ TEST(CascadeScan, RegionHitsAreTheWholeFramesHitsInTheRegion) {
   cc::ScanBuffers buffers;
   std::mt19937 rng(17);
   long long checked = 0;
+  size_t frames_with_hits = 0;
   for (const cv::Mat& g : frames) {
     const auto layers = cc::plan_layers(g.size(), cascade, 1.1, {g.rows / 8, g.rows / 8}, {g.rows, g.rows});
     std::vector<cv::Rect> whole;
     cc::scan_layers(cascade, g, layers, cv::Rect({0, 0}, g.size()), buffers, whole);
-    ASSERT_FALSE(whole.empty());
+    // A frame without a face as large as an eighth of its height (a signer standing far off, an end
+    // card) has nothing to compare; the checked count below makes sure most frames do.
+    if (whole.empty()) continue;
+    ++frames_with_hits;
     cv::Rect all = whole.front();
     for (const cv::Rect& h : whole) all |= h;
     std::vector<cv::Rect> regions = {all};  // around everything found
@@ -438,6 +442,7 @@ TEST(CascadeScan, RegionHitsAreTheWholeFramesHitsInTheRegion) {
     }
   }
   EXPECT_GT(checked, 0);
+  EXPECT_GE(frames_with_hits * 4, frames.size() * 3) << frames_with_hits << " of " << frames.size() << " frames have hits";
 }
 
 TEST(CascadeScan, LayerPartsJoinedAreTheLayersHits) {

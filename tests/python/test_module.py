@@ -37,6 +37,23 @@ def test_analyse_returns_numpy_arrays_with_progress(core):
     assert r["frames_with_held_face"] == int(r["face_held"].sum())
 
 
+def test_model_predict_on_features_gives_the_analysis_cells(core):
+    """Model.predict on the features analyse returns: the same cells and probabilities as the analysis
+    (the same classifier); bad shapes are sasl errors."""
+    model = core.Model.load(str(MODEL))
+    r = core.analyse(str(real_clip("asl_soup_320x240.mp4")), model, with_features=True)
+    rows = [i for i, p in enumerate(r["processed"]) if p]
+    features = np.array([r["features"][i].reshape(-1) / 255.0 for i in rows], np.float32)
+    out = model.predict(features)
+    assert np.array_equal(out["right_cell"], r["right_cell"][rows])
+    assert np.array_equal(out["left_cell"], r["left_cell"][rows])
+    assert np.allclose(out["right_prob"], r["right_prob"][rows], atol=1e-6)
+    cells_only = model.predict(features, probability=False)
+    assert set(cells_only) == {"right_cell", "left_cell"} and len(cells_only["right_cell"]) == len(rows)
+    with pytest.raises(core.Error, match="features must be"):
+        model.predict(np.zeros((2, 7), np.float32))
+
+
 def test_cancel_from_progress_callback(core):
     seen = []
 

@@ -96,6 +96,7 @@ def test_task_goes_on_past_a_blender_crash_and_skips_complete_videos(tmp_path):
 
 def test_submit_writes_the_job_script_with_gpu_partition_and_options(tmp_path):
     v = real_clip(CLIPS[0])
+    in_folder = sorted(p.name for p in v.parent.glob("*.mp4"))   # the folder may hold more clips than CLIPS
     out = tmp_path / "out"
     r = tool("submit", v.parent, "--out", out, "--gpu", "--partition", "gpu", "--time", "30", "--render",
              "--max-parallel", "2", "--sbatch-arg=--account=sasl", "--dry-run")
@@ -103,10 +104,10 @@ def test_submit_writes_the_job_script_with_gpu_partition_and_options(tmp_path):
     assert "#SBATCH --gres=gpu:1" in job and "#SBATCH --partition=gpu" in job and "#SBATCH --time=30" in job
     assert f"#SBATCH --output={out}/slurm/logs/%A_%a.log" in job and "slurm_batch.py task" in job
     cfg = json.loads((out / "slurm" / "config.json").read_text())
-    assert cfg["backend"] == "cuda" and cfg["render"] and cfg["tasks"] == len(CLIPS)
-    assert f"--array=0-{len(CLIPS) - 1}%2 --account=sasl" in r.stdout
+    assert cfg["backend"] == "cuda" and cfg["render"] and cfg["tasks"] == len(in_folder)
+    assert f"--array=0-{len(in_folder) - 1}%2 --account=sasl" in r.stdout
     assert "--dependency=afterany:" in r.stdout and "gather.sh" in r.stdout
-    assert (out / "slurm" / "videos.txt").read_text().splitlines() == [str(real_clip(c)) for c in sorted(CLIPS)]
+    assert (out / "slurm" / "videos.txt").read_text().splitlines() == [str(v.parent / c) for c in in_folder]
     twin = tmp_path / "twin"
     twin.mkdir()
     shutil.copy(v, twin / v.name)
