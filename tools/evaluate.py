@@ -1180,28 +1180,19 @@ def run(argv=None):
     tasks = [(idx, p, m) for idx in range(len(items)) for p, _, m in models]
     log(args, f"{PROG}: {len(items)} video(s) x {len(models)} preset(s) = {len(tasks)} run(s), {jobs} at a time, "
               f"decoders {','.join(decoders)}")
-    results = {}
     t0 = time.time()
-    with concurrent.futures.ThreadPoolExecutor(max_workers=jobs) as pool:
-        futs = {pool.submit(evaluate_video, sasl, items[idx], p, m, m.preset, opts): (idx, p) for idx, p, m in tasks}
-        done = 0
-        try:
-            for fut in concurrent.futures.as_completed(futs):
-                idx, p = futs[fut]
-                res = fut.result()
-                results[(idx, p)] = res
-                done += 1
-                msg = (f"[{done}/{len(tasks)}] {items[idx]['name']} {p}: {res['frames']} frames, "
-                       f"{res['processed']} processed")
-                if res.get("labelled"):
-                    c = counts_of(grids[p], res["truth"], res["pred"]["none"])
-                    m = metrics_of(c)
-                    msg += f", {c['n']} labelled, exact {fmt(m['exact']['mean'])}%, ±1 {fmt(m['within1']['mean'])}%"
-                log(args, msg + f" ({time.time() - t0:.0f} s)")
-        except BaseException:
-            for f in futs:
-                f.cancel()
-            raise
+
+    def progress(done, key, res):
+        idx, p = key
+        msg = f"[{done}/{len(tasks)}] {items[idx]['name']} {p}: {res['frames']} frames, {res['processed']} processed"
+        if res.get("labelled"):
+            c = counts_of(grids[p], res["truth"], res["pred"]["none"])
+            m = metrics_of(c)
+            msg += f", {c['n']} labelled, exact {fmt(m['exact']['mean'])}%, ±1 {fmt(m['within1']['mean'])}%"
+        log(args, msg + f" ({time.time() - t0:.0f} s)")
+
+    results = run_parallel(jobs, {(idx, p): (evaluate_video, (sasl, items[idx], p, m, m.preset, opts))
+                                  for idx, p, m in tasks}, progress)
     configs = [(p, d) for p, _, _ in models for d in decoders]
     report = {"command": " ".join(["tools/evaluate.py"] + list(argv if argv is not None else sys.argv[1:])),
               "created": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
@@ -1300,6 +1291,24 @@ def run(argv=None):
         log(args, f"{PROG}: wrote {os.path.join(args.report, 'report.md')}, report.json and "
                   f"{sum(len(v) for v in files.values())} PNG(s)")
     return 0, report
+
+
+def run_parallel(jobs, calls, progress):
+    """calls: {key: (function, args)} run on `jobs` threads (the module releases the GIL); progress(done,
+    key, result) as each finishes. Returns {key: result}; the first error cancels the rest and is raised."""
+    results = {}
+    with concurrent.futures.ThreadPoolExecutor(max_workers=jobs) as pool:
+        futs = {pool.submit(fn, *a): key for key, (fn, a) in calls.items()}
+        try:
+            for fut in concurrent.futures.as_completed(futs):
+                key = futs[fut]
+                results[key] = fut.result()
+                progress(len(results), key, results[key])
+        except BaseException:
+            for f in futs:
+                f.cancel()
+            raise
+    return results
 
 
 def main(argv=None):

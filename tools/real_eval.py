@@ -24,7 +24,6 @@ The mean over clips counts every clip with labelled entries once.
 
 The analysis, the decoders, the grid, the tables and the file writing are evaluate.py's.
 """
-import concurrent.futures
 import csv
 import datetime
 import json
@@ -580,26 +579,18 @@ def run_real(parser, args, argv):
     ev.log(args, f"{ev.PROG}: {len(clips)} real clip(s) x {len(entries)} model(s) = {len(tasks)} run(s), {jobs} at "
                  f"a time, decoders {','.join(decoders)}" + (f"; skipped (no labels): {', '.join(skipped)}"
                                                              if skipped else ""))
-    results = {}
     t0 = time.time()
-    with concurrent.futures.ThreadPoolExecutor(max_workers=jobs) as pool:
-        futs = {pool.submit(evaluate_clip, sasl, clips[ci], e, opts): (ci, e[0]) for ci, e in tasks}
-        done = 0
-        try:
-            for fut in concurrent.futures.as_completed(futs):
-                ci, label = futs[fut]
-                res = fut.result()
-                results[(ci, label)] = res
-                done += 1
-                s = res["scores"]["none"]
-                ev.log(args, f"[{done}/{len(tasks)}] {clips[ci]['name']} {label}: {res['frames']} frames, "
-                             f"{res['processed']} processed, {res['faces_detected']} faces, {s['entries']} labelled, "
-                             f"±1 {ev.fmt(s['within1'])}%, exact {ev.fmt(s['exact'])}%, baseline ±1 "
-                             f"{ev.fmt(s['baseline_within1'])}% ({time.time() - t0:.0f} s)")
-        except BaseException:
-            for f in futs:
-                f.cancel()
-            raise
+
+    def progress(done, key, res):
+        ci, label = key
+        s = res["scores"]["none"]
+        ev.log(args, f"[{done}/{len(tasks)}] {clips[ci]['name']} {label}: {res['frames']} frames, "
+                     f"{res['processed']} processed, {res['faces_detected']} faces, {s['entries']} labelled, "
+                     f"±1 {ev.fmt(s['within1'])}%, exact {ev.fmt(s['exact'])}%, baseline ±1 "
+                     f"{ev.fmt(s['baseline_within1'])}% ({time.time() - t0:.0f} s)")
+
+    results = ev.run_parallel(jobs, {(ci, e[0]): (evaluate_clip, (sasl, clips[ci], e, opts)) for ci, e in tasks},
+                              progress)
     table, summ, configs = main_table(clips, results, entries, decoders)
     command = shlex.join(["tools/evaluate.py"] + list(argv if argv is not None else sys.argv[1:]))
     created = datetime.datetime.now().astimezone().isoformat(timespec="seconds")
