@@ -3,7 +3,6 @@ the true cell's face box, the constant-cell baseline, report files, bad input; t
 import csv
 import json
 import os
-import pathlib
 import re
 import shutil
 import subprocess
@@ -12,7 +11,7 @@ import sys
 import numpy as np
 import pytest
 
-from conftest import BUILD, ROOT, make_clip
+from conftest import BUILD, ROOT, SHARED, make_clip
 
 sys.path.insert(0, str(ROOT / "tools"))
 import evaluate as ev  # noqa: E402
@@ -20,7 +19,7 @@ import real_eval as rv  # noqa: E402
 
 MODEL = ROOT / "models" / "default.saslmodel"
 TOOL = ROOT / "tools" / "evaluate.py"
-REAL = pathlib.Path(os.environ.get("SASL_REAL_DIR", ROOT.parent / "shared" / "real"))
+REAL = SHARED / "real"
 GATES = (25000, 30000, 20000, 35000)  # min_motion_pixels that leave frames unprocessed inside the clip
 
 
@@ -231,7 +230,7 @@ REAL_CLIPS = ("asl_soup_320x240", "sgbfss_signer_640x480")
 
 @pytest.mark.skipif(not all((REAL / f"{c}.mp4").is_file() and (REAL / "labels" / f"{c}.csv").is_file()
                             for c in REAL_CLIPS),
-                    reason=f"the real clips {', '.join(REAL_CLIPS)} with labels are not in {REAL} (SASL_REAL_DIR)")
+                    reason=f"the real clips {', '.join(REAL_CLIPS)} with labels are not in {REAL} (SASL_SHARED_DIR/real)")
 def test_real_clips(tmp_path):
     r = run_tool("--real", REAL, "--clips", ",".join(REAL_CLIPS), "--model", MODEL, "--jobs", "2",
                  "--report", tmp_path / "rep")
