@@ -35,6 +35,43 @@ class ColourSample {
   long long sampled_ = 0, coloured_ = 0;
 };
 
+// Frame differencing has no frame diff_span back for the first diff_span frames, so they are never
+// processed: a signer who moves from the first frame would have no pose there. A fresh extractor fed
+// frames 2 x span - 1 down to 0 differences each of those frames against the one span frames later
+// (motion between the two marks the hands where they are in the current frame, as forwards); a frame
+// it processes replaces the unprocessed forward result. The forward pass's later frames are untouched.
+template <typename Classify>
+void run_lead_in(const Backend& backend, const ExtractionParams& params, const std::vector<cv::Mat>& lead_frames,
+                 AnalysisResult& result, Classify& classify, bool keep_features, bool keep_probabilities) {
+  const int span = params.diff_span;
+  const int n = static_cast<int>(lead_frames.size());
+  if (n <= span) return;
+  auto reversed = backend.make_extractor(params);
+  std::vector<FramePrediction> found;
+  for (int t = n - 1; t >= 0; --t) {
+    FrameFeatures f = reversed->process(lead_frames[static_cast<size_t>(t)]);
+    if (t >= span || !f.processed || result.frames[static_cast<size_t>(t)].features.processed) continue;
+    f.frame = t;
+    FramePrediction p;
+    p.features = std::move(f);
+    found.push_back(std::move(p));
+  }
+  if (found.empty()) return;
+  classify(found);
+  for (FramePrediction& p : found) {
+    if (!keep_features) p.features.features.release();
+    if (!keep_probabilities) {
+      std::vector<double>().swap(p.cells.right_prob);
+      std::vector<double>().swap(p.cells.left_prob);
+    }
+    FramePrediction& slot = result.frames[static_cast<size_t>(p.features.frame)];
+    // The detection of the forward pass stays (faces found counts the video's detections once).
+    p.features.face_found = slot.features.face_found;
+    p.features.face = slot.features.face;
+    slot = std::move(p);
+  }
+}
+
 }  // namespace
 
 int AnalysisResult::faces_found() const {
@@ -179,6 +216,11 @@ AnalysisResult analyse_video(const std::string& path, const ExtractionParams& pa
   // nose's hue, so it finds nothing and the cells mean nothing. Every 15th frame is sampled.
   ColourSample colour;
 
+  // The lead-in pass needs the first 2 x diff_span frames again.
+  const bool lead_in = params.lead_in && params.motion == MotionMethod::FrameDiff;
+  const size_t lead_frames_wanted = lead_in ? 2 * static_cast<size_t>(params.diff_span) : 0;
+  std::vector<cv::Mat> lead_frames;
+
   std::vector<cv::Mat> frames;
   std::unique_ptr<Batch> pending;  // extracted, being classified beside the next extraction
   for (int index = 0;;) {
@@ -192,8 +234,10 @@ AnalysisResult analyse_video(const std::string& path, const ExtractionParams& pa
       frames.push_back(std::move(frame));
     }
     if (frames.empty()) break;
-    for (size_t i = 0; i < frames.size(); ++i)
+    for (size_t i = 0; i < frames.size(); ++i) {
       if ((index + static_cast<int>(i)) % 15 == 0) colour.add(frames[i]);
+      if (lead_frames.size() < lead_frames_wanted) lead_frames.push_back(frames[i].clone());
+    }
     index += static_cast<int>(frames.size());
     b.stages.assign(frames.size(), StageImages{});
     b.wanted.assign(frames.size(), nullptr);
@@ -224,6 +268,8 @@ AnalysisResult analyse_video(const std::string& path, const ExtractionParams& pa
   if (pending) finish(*pending);
   if (timing) timing->loop_seconds = (steady_now_ns() - loop_start) * 1e-9;
   if (result.frames.empty()) throw Error("video '" + path + "' has no frames");
+  if (lead_in) run_lead_in(*backend, params, lead_frames, result, classify, options.keep_features,
+                           options.keep_probabilities || decoder_needs_probabilities);
   if (classifier) {
     decode_result(result, model->grid, options.decoder);
     result.decoder = options.decoder.decoder;
