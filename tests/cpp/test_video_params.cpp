@@ -162,3 +162,41 @@ TEST(RealFootage, DefaultPresetLeavesMovingSkinWhereModDoesNot) {
   EXPECT_GE(def, 0.90);
   EXPECT_LT(mod, 0.5);  // the thesis's literal defaults remove almost everything on this footage
 }
+
+#include "test_paths.hpp"
+
+TEST(LeadIn, FirstFramesDifferencedForwardTheRestUnchanged) {
+  const std::string clip = sasl_test::source_dir() + "/examples/demo_signer.mp4";
+  ASSERT_TRUE(exists(clip)) << clip;
+  ExtractionParams on = ExtractionParams::for_preset(Preset::Default);
+  on.diff_span = 3;
+  ASSERT_TRUE(on.lead_in);
+  ExtractionParams off = on;
+  off.lead_in = false;
+  AnalysisOptions keep;
+  keep.keep_features = true;
+  const auto a = analyse_video(clip, on, nullptr, keep);
+  const auto b = analyse_video(clip, off, nullptr, keep);
+  ASSERT_EQ(a.frames.size(), b.frames.size());
+  ASSERT_GT(a.frames.size(), 10u);
+  // The demo signer moves from the first frame: without the lead-in the first span frames have no
+  // motion image at all, with it every one of them is processed.
+  for (int t = 0; t < on.diff_span; ++t) {
+    EXPECT_FALSE(b.frames[t].features.processed) << t;
+    EXPECT_EQ(b.frames[t].features.motion_pixels, 0) << t;
+    EXPECT_TRUE(a.frames[t].features.processed) << t;
+    EXPECT_EQ(a.frames[t].features.frame, t);
+    EXPECT_FALSE(a.frames[t].features.features.empty()) << t;
+    EXPECT_GT(cv::countNonZero(a.frames[t].features.features), 0) << t;
+    EXPECT_EQ(a.frames[t].features.face_found, b.frames[t].features.face_found) << t;
+  }
+  for (size_t i = on.diff_span; i < a.frames.size(); ++i) {
+    ASSERT_EQ(a.frames[i].features.processed, b.frames[i].features.processed) << i;
+    EXPECT_EQ(a.frames[i].features.motion_pixels, b.frames[i].features.motion_pixels) << i;
+    if (a.frames[i].features.processed)
+      EXPECT_EQ(cv::countNonZero(a.frames[i].features.features != b.frames[i].features.features), 0) << i;
+  }
+  // The thesis's presets stay as they were.
+  EXPECT_FALSE(ExtractionParams::for_preset(Preset::Mod).lead_in);
+  EXPECT_FALSE(ExtractionParams::for_preset(Preset::Orig).lead_in);
+}
