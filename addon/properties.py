@@ -145,8 +145,9 @@ class SASL_PG_settings(bpy.types.PropertyGroup):
                                  description="Object the signer's left wrist drives (IK_wrist.L on our avatar)")
     face_centre: FloatVectorProperty(name="Face centre", subtype='TRANSLATION', default=(0.0, 0.0, 1.6),
                                      description="World position of the rig's face centre (rigs without SASL measurements)")
-    face_width: FloatProperty(name="Face width", default=0.16, min=0.01, unit='LENGTH',
-                              description="The rig's face width; grid cells are half of it (rigs without SASL measurements)")
+    face_width: FloatProperty(name="Face width", default=0.2, min=0.01, unit='LENGTH',
+                              description="The grid face width on the rig: the face detector's box on a person of the rig's build, "
+                                          "about 1.3 head widths; grid cells are half of it (rigs without SASL measurements)")
     depth: FloatProperty(name="Depth", default=0.12, min=0.0, unit='LENGTH',
                          description="How far in front of the face the wrist plane stands")
     clamp_reach: BoolProperty(name="Keep within reach", default=True,

@@ -6,7 +6,7 @@ import bpy
 
 from .. import bridge
 from . import keyframes
-from .mapping import AvatarFrame, cell_to_world
+from .mapping import AVATAR_GRID_FACE_PER_HEAD, AvatarFrame, cell_to_world
 
 RIGHT, LEFT = "IK_wrist.R", "IK_wrist.L"
 
@@ -21,7 +21,8 @@ def avatar_frame(settings):
     depth = settings.depth
     if arm is not None and "sasl_face_width" in arm:
         sh = {s: tuple(arm[f"sasl_shoulder_{s}"]) for s in ("R", "L") if f"sasl_shoulder_{s}" in arm}
-        return AvatarFrame(tuple(arm["sasl_face_centre"]), float(arm["sasl_face_width"]), depth,
+        grid_face_width = float(arm["sasl_face_width"]) * AVATAR_GRID_FACE_PER_HEAD
+        return AvatarFrame(tuple(arm["sasl_face_centre"]), grid_face_width, depth,
                            float(arm.get("sasl_arm_reach", 0.0)) if settings.clamp_reach else 0.0, sh)
     return AvatarFrame(tuple(settings.face_centre), settings.face_width, depth)
 

@@ -1,21 +1,30 @@
-"""Grid cells to 3D points in front of the avatar (design section 6).
+"""Grid cells to 3D points in front of the avatar (docs/design.md, "From cells to the avatar").
 
-The grid is laid around the face as in the video (design section 3): 14 columns x 12 rows, cell side
-half the face width, 7 cells left and right of the face centre, 3 above and 9 below. In 3D the same
-grid stands on a vertical plane in front of the avatar, scaled by the avatar's own face width, seen
-by the camera as the webcam saw the signer: image left is world -X, which is the avatar's right
-(it faces -Y), so the signer's right hand drives the avatar's right hand.
+The grid is laid around the face as in the video: 14 columns x 12 rows, cell side half the face
+detector's box width, 7 cells left and right of the face centre, 3 above and 9 below. In 3D the same
+grid stands on a vertical plane in front of the avatar, scaled by the grid face width on the rig (the
+detector box a real person of the rig's build would have), seen by the camera as the webcam saw the
+signer: image left is world -X, which is the avatar's right (it faces -Y), so the signer's right hand
+drives the avatar's right hand.
 """
 from dataclasses import dataclass
 
 COLS, ROWS = 14, 12
 ORIGIN_LEFT, ORIGIN_UP = 7, 3
 
+# The grid face width on our avatar, in the avatar's head widths (its `sasl_face_width`). The face
+# detector's box is 1.2 head widths on the avatar (measured on the corpus renders), and real people's
+# heads are about 1.225 times larger against their shoulders than the avatar's (shoulders 1.46 box
+# widths wide on real signers, 1.89 on the avatar; the real-look corpus the default model learns from
+# renders the avatar with its head scaled 1.15-1.3 for that reason). With the head width alone, every
+# cell would land 1.47 times too close to the face: hands at the chest would be put at the chin.
+AVATAR_GRID_FACE_PER_HEAD = 1.2 * 1.225
+
 
 @dataclass
 class AvatarFrame:
     face_centre: tuple     # world (x, y, z) of the avatar's face centre
-    face_width: float      # metres
+    face_width: float      # metres: the grid face width on the rig (cell side = half of it)
     depth: float = 0.12    # plane distance in front of the face centre (towards -Y), metres
     reach: float = 0.0     # arm reach (0: no clamping)
     shoulders: dict = None  # {"R": (x, y, z), "L": ...} for clamping into reach

@@ -381,7 +381,8 @@ def playback_mode(csv_path):
     mapping = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mapping)
     arm = bpy.data.objects["SASL_Avatar"]
-    frame = mapping.AvatarFrame(tuple(arm["sasl_face_centre"]), float(arm["sasl_face_width"]), 0.12,
+    frame = mapping.AvatarFrame(tuple(arm["sasl_face_centre"]),
+                                float(arm["sasl_face_width"]) * mapping.AVATAR_GRID_FACE_PER_HEAD, 0.12,
                                 float(arm["sasl_arm_reach"]),
                                 {side: tuple(arm[f"sasl_shoulder_{side}"]) for side in ("R", "L")})
     scene = bpy.context.scene
