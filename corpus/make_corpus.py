@@ -118,11 +118,12 @@ def complete(out, st):
     return all(os.path.exists(os.path.join(out, st + ext)) for ext in (".mp4", ".csv", ".json"))
 
 
-def render_one(job, out, blender, timeout, frames=None, keep_every=1, look="standard"):
+def render_one(job, out, blender, timeout, frames=None, keep_every=1, look="standard", head_motion=None):
     subject, sign, seed, fps, w, h = job
     cmd = [blender, "-b", "--factory-startup", "--python-exit-code", "1", "-P", RENDER, "--", "--subject", subject,
            "--sign", sign, "--seed", str(seed), "--out", out, "--fps", str(fps), "--width", str(w), "--height", str(h),
-           "--quiet", "--keep-every", str(keep_every), "--look", look] + (["--frames", str(frames)] if frames else [])
+           "--quiet", "--keep-every", str(keep_every), "--look", look] + (["--frames", str(frames)] if frames else []) \
+        + (["--head-motion", str(head_motion)] if head_motion is not None else [])
     t0 = time.time()
     try:
         r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
@@ -187,7 +188,7 @@ def do_render(args, subject_ids, sign_names):
     t0 = time.time()
     with ThreadPoolExecutor(max_workers=args.jobs) as pool:
         futures = [pool.submit(render_one, j, args.out, blender, args.timeout, args.frames, args.keep_every,
-                               args.look) for j in todo]
+                               args.look, args.head_motion) for j in todo]
         for n, fut in enumerate(as_completed(futures), 1):
             job, ok, msg, secs = fut.result()
             name = stem(*job[:3])
@@ -357,6 +358,9 @@ def main(argv):
     p.add_argument("--look", choices=("standard", "real"), default="standard",
                    help="real: videos that look as real recordings mostly do (render_sign.py --look real; seeds "
                         f"from {REAL_LOOK_SEED0 + 1}, 25 or 30 frames/s)")
+    p.add_argument("--head-motion", type=float, metavar="F",
+                   help="scale of the head's motion (render_sign.py --head-motion; default: the look's, 1 standard, "
+                        "0.3 real)")
     p.add_argument("--force", action="store_true", help="render again videos that exist")
     p.add_argument("--dry-run", action="store_true", help="list what would be rendered")
     p.add_argument("--check", action="store_true", help="check the corpus instead of rendering")

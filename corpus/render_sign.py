@@ -83,6 +83,13 @@ def _keep_every(text):
     return v
 
 
+def _head_motion(text):
+    v = float(text)
+    if not 0 <= v <= 3:
+        raise argparse.ArgumentTypeError(f"{text} is not a head-motion scale from 0 to 3")
+    return v
+
+
 def _frames(text):
     v = int(text)
     if v < 2 or v > 5000:
@@ -126,6 +133,9 @@ def parse_args(argv):
     p.add_argument("--look", choices=LOOKS, default="standard",
                    help="standard: the corpus's varied scenes; real: as real sign recordings mostly look (long, "
                         "mostly dark sleeves, framed from the chest or waist up, a still head; corpus/README.md)")
+    p.add_argument("--head-motion", type=_head_motion, default=None, metavar="F",
+                   help="scale of the head's turning, nodding and tilting (default: 1 for the standard look, 0.3 "
+                        "for the real look); the other random draws of the video stay the same")
     p.add_argument("--blur", choices=("auto", "off", "on"), default="auto",
                    help="motion blur by averaged sub-frames: from the seed (auto), never, or always")
     p.add_argument("--save-blend", action="store_true", help="also save DIR/<stem>.blend (for inspection)")
@@ -705,8 +715,10 @@ def animate(scene, perf, times, fps):
         _key(_fcurves(act, "location", 3, "location"), times, vals)
     # head motion and body sway on the armature's bones
     head_amp = scene.subject["style"].get("head", 1.0) * rng.uniform(0.3, 1.2)
-    if scene.args.look == "real":
-        head_amp *= 0.3   # real signers keep the head nearly still
+    head_scale = scene.args.head_motion
+    if head_scale is None:
+        head_scale = 0.3 if scene.args.look == "real" else 1.0   # real signers keep the head nearly still
+    head_amp *= head_scale
     yaw, pitch, tilt = _Wobble(rng, 6.0 * head_amp), _Wobble(rng, 4.0 * head_amp), _Wobble(rng, 3.0 * head_amp)
     sway_x, sway_z = _Wobble(rng, 1.5, 0.05, 0.4), _Wobble(rng, 2.0, 0.05, 0.4)
     arm = scene.arm

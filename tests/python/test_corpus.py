@@ -292,3 +292,25 @@ def test_real_look_free_motion_stays_in_the_signing_space_clear_of_the_face():
     a = signs.perform("Free", random.Random(3), {}, "standard")
     b = signs.perform("Free", random.Random(3), {})
     assert [a.at(t / 10.0) for t in range(50)] == [b.at(t / 10.0) for t in range(50)]
+
+
+def test_head_motion_scales_only_the_head(tmp_path):
+    """--head-motion F: the head turns F / 0.3 times as far as the real look's default; the wrists, the
+    framing and every other draw of the video stay the same; out-of-range scales are refused."""
+    runs = {}
+    for name, extra in (("default", []), ("full", ["--head-motion", "1"])):
+        out = tmp_path / name
+        r = render(out, "--subject", "s07", "--sign", "Why", "--seed", 101, "--frames", 3, "--width", 320,
+                   "--height", 240, "--fps", 30, "--look", "real", "--quiet", *extra)
+        assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+        stem = out / "s07_Why_101"
+        runs[name] = json.loads(open(f"{stem}.json").read())["params"], labels(stem)
+    (p0, rows0), (p1, rows1) = runs["default"], runs["full"]
+    assert p0["head_motion_deg"] > 0
+    assert abs(p1["head_motion_deg"] / p0["head_motion_deg"] - 1 / 0.3) < 0.05
+    assert p0["camera"] == p1["camera"] and p0["head_scale"] == p1["head_scale"]
+    for a, b in zip(rows0, rows1):
+        for k in ("right_x", "right_y", "left_x", "left_y"):
+            assert abs(float(a[k]) - float(b[k])) < 0.05, (k, a[k], b[k])
+    bad = render(tmp_path / "bad", "--subject", "s07", "--sign", "Why", "--seed", 1, "--head-motion", "9")
+    assert bad.returncode != 0 and "head-motion" in bad.stderr and "Traceback" not in bad.stderr
