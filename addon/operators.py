@@ -6,7 +6,7 @@ import bpy
 from bpy.props import IntProperty
 
 from . import bridge
-from .core import animate, preview
+from .core import animate, confidence, preview
 from .core.job import AnalysisJob
 from .properties import decoder_values, param_values, set_param_values
 
@@ -223,13 +223,40 @@ class SASL_OT_animate(bpy.types.Operator):
 
 
 class SASL_OT_clear_animation(bpy.types.Operator):
-    """Remove the wrist targets' location keys"""
+    """Remove the wrist targets' location and confidence keys and the doubtful-frame markers"""
     bl_idname = "sasl.clear_animation"
     bl_label = "Clear animation"
     bl_options = {'REGISTER', 'UNDO'}
 
     def execute(self, context):
         animate.clear_animation(context.scene.sasl)
+        return {'FINISHED'}
+
+
+class SASL_OT_next_doubtful(bpy.types.Operator):
+    """Go to the next doubtful frame after the current one (the first again after the last)"""
+    bl_idname = "sasl.next_doubtful"
+    bl_label = "Next doubtful frame"
+
+    previous: bpy.props.BoolProperty(name="Previous", default=False, description="Go back instead")
+
+    def execute(self, context):
+        s = context.scene.sasl
+        if s.target_right is None or s.target_left is None:
+            self.report({'ERROR'}, "no target rig: choose the two wrist targets (or add the SASL avatar)")
+            return {'CANCELLED'}
+        frames = [f for f, _, _ in confidence.doubtful(s.target_right, s.target_left, s.doubt_threshold)]
+        if not frames:
+            self.report({'INFO'}, "no doubtful frames: analyse a video first, or raise the threshold")
+            return {'CANCELLED'}
+        now = context.scene.frame_current
+        if self.previous:
+            before = [f for f in frames if f < now]
+            target = before[-1] if before else frames[-1]
+        else:
+            after = [f for f in frames if f > now]
+            target = after[0] if after else frames[0]
+        context.scene.frame_set(target)
         return {'FINISHED'}
 
 
@@ -349,7 +376,7 @@ class SASL_OT_reset_params(bpy.types.Operator):
 _HANDLERS = (("frame_change_post", _on_frame_change), ("load_post", _on_load_post), ("undo_post", _on_undo_redo),
              ("redo_post", _on_undo_redo))
 
-classes = (SASL_OT_animate, SASL_OT_clear_animation, SASL_OT_preview, SASL_OT_add_avatar,
+classes = (SASL_OT_animate, SASL_OT_clear_animation, SASL_OT_next_doubtful, SASL_OT_preview, SASL_OT_add_avatar,
            SASL_OT_load_model_params, SASL_OT_reset_params)
 
 

@@ -80,6 +80,23 @@ class SASL_PT_rig(SidebarPanel, bpy.types.Panel):
         col.prop(s, "show_video")
 
 
+class SASL_PT_confidence(SidebarPanel, bpy.types.Panel):
+    """Where the analysis is unsure: markers on the timeline, a curve per wrist in the Graph Editor."""
+    bl_parent_id = "SASL_PT_main"
+    bl_label = "Confidence"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    def draw(self, context):
+        s = context.scene.sasl
+        col = self.layout.column()
+        col.prop(s, "doubt_threshold", slider=True)
+        if s.result.frames:
+            col.label(text=f"{s.result.doubtful} doubtful of {s.result.processed}", icon='MARKER_HLT')
+        row = col.row(align=True)
+        row.operator("sasl.next_doubtful", text="Previous", icon='TRIA_LEFT').previous = True
+        row.operator("sasl.next_doubtful", text="Next", icon='TRIA_RIGHT').previous = False
+
+
 class SASL_PT_preview(SidebarPanel, bpy.types.Panel):
     bl_parent_id = "SASL_PT_main"
     bl_label = "Preview"
@@ -146,7 +163,7 @@ class SASL_PT_params(SidebarPanel, bpy.types.Panel):
         self.layout.label(text=f"Starting from preset: {context.scene.sasl.preset}")
 
 
-classes = [SASL_PT_main, SASL_PT_rig, SASL_PT_preview, SASL_PT_decoder, SASL_PT_params] + [_group_panel(g, l) for g, l in GROUPS]
+classes = [SASL_PT_main, SASL_PT_rig, SASL_PT_confidence, SASL_PT_preview, SASL_PT_decoder, SASL_PT_params] + [_group_panel(g, l) for g, l in GROUPS]
 
 
 def register():

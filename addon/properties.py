@@ -108,6 +108,11 @@ def _table_annotations(table, defaults, update):
     return ann, table
 
 
+def _remark_doubtful(settings, context):
+    from .core import confidence
+    settings.result.doubtful = confidence.remark_scene(settings.id_data)
+
+
 class SASL_PG_result(bpy.types.PropertyGroup):
     video: StringProperty(name="Video")
     frames: IntProperty(name="Frames")
@@ -117,6 +122,8 @@ class SASL_PG_result(bpy.types.PropertyGroup):
     fps: FloatProperty(name="Frames per second")
     warnings: StringProperty(name="Warnings", description="What the backend changed to carry on, one per line")
     decoder: StringProperty(name="Decoder", description="What chose the keyed cells: none (the SVMs' own) or a decoder")
+    doubtful: IntProperty(name="Doubtful frames",
+                          description="Analysed frames where either wrist's confidence is below the threshold")
     decoded_changes: IntProperty(name="Cells the decoder changed",
                                  description="Wrist cells (both wrists, all processed frames) where the decoder's "
                                              "differ from the SVMs' own")
@@ -159,6 +166,9 @@ class SASL_PG_settings(bpy.types.PropertyGroup):
                                description="Refresh the stage images when a parameter or the frame changes")
     preview_stage: IntProperty(name="Stage", default=0, min=0, max=5)
     progress: FloatProperty(name="Progress", subtype='PERCENTAGE', min=0, max=100)
+    doubt_threshold: FloatProperty(name="Doubtful below", default=0.5, min=0.0, max=1.0, update=_remark_doubtful,
+                                   description="A wrist whose confidence (the classifier's probability of its cell) "
+                                               "is below this on a frame marks the frame on the timeline")
     running: BoolProperty(name="Running", default=False)
     result: PointerProperty(type=SASL_PG_result)
 

@@ -5,7 +5,7 @@ import os
 import bpy
 
 from .. import bridge
-from . import keyframes
+from . import confidence, keyframes
 from .mapping import AVATAR_GRID_FACE_PER_HEAD, AvatarFrame, cell_to_world
 
 RIGHT, LEFT = "IK_wrist.R", "IK_wrist.L"
@@ -81,6 +81,9 @@ def apply_result(context, settings, result, video):
     left_points = [cell_to_world(int(result["left_cell"][i]), frame, "L") for i in processed]
     keyframes.write_vector_keys(right, "location", frames, right_points, settings.interpolation)
     keyframes.write_vector_keys(left, "location", frames, left_points, settings.interpolation)
+    confidence.write(right, frames, confidence.keyed_confidence(result, "right", processed))
+    confidence.write(left, frames, confidence.keyed_confidence(result, "left", processed))
+    doubtful = confidence.mark(scene, right, left, settings.doubt_threshold)
     set_scene_timing(scene, result["fps"], result["frame_count"])
     if settings.show_video:
         show_video(scene, video, scene.camera)
@@ -95,6 +98,7 @@ def apply_result(context, settings, result, video):
                                   for i in processed for w in ("right", "left")) if "svm_right_cell" in result else 0
     summary.fps = result["frame_count"] / max(result["seconds"], 1e-9)
     summary.video = os.path.basename(video)
+    summary.doubtful = doubtful
     if frames:
         scene.frame_set(scene.frame_current)
     return summary
@@ -104,3 +108,7 @@ def clear_animation(settings):
     for obj in (settings.target_right, settings.target_left):
         if obj is not None:
             keyframes.remove_fcurves(obj, "location")
+            confidence.remove(obj)
+    confidence.clear_markers(settings.id_data)
+    settings.result.frames = 0  # the result box goes with the keys
+    settings.result.doubtful = 0

@@ -69,6 +69,23 @@ def write_vector_keys(obj, data_path, frames, vectors, interpolation="BEZIER"):
         fc.update()
 
 
+def write_scalar_keys(obj, data_path, frames, values, interpolation="CONSTANT"):
+    """Replaces obj's keys on data_path (a single float property) with one key per frame."""
+    remove_fcurves(obj, data_path)
+    curves = fcurve_collection(obj)
+    fc = curves.new(data_path, action_group="SASL")
+    n = len(frames)
+    if n:
+        fc.keyframe_points.add(n)
+        co = [0.0] * (2 * n)
+        co[0::2] = [float(f) for f in frames]
+        co[1::2] = [float(v) for v in values]
+        fc.keyframe_points.foreach_set("co", co)
+        for kp in fc.keyframe_points:
+            kp.interpolation = interpolation
+    fc.update()
+
+
 def key_count(obj, data_path="location"):
     curves = fcurve_collection(obj, create=False)
     if curves is None:

@@ -119,7 +119,53 @@ check_keys(left, "L", dec["left_cell"], 'LINEAR')
 s.decoder.decoder = "none"
 print(f"viterbi decoder: keys on its cells, {changes} of {2 * n} wrist cells changed")
 
-# Clear animation removes the keys.
+# Confidence: a constant-key curve per wrist target on ["sasl_confidence"] with the probability of the
+# keyed cell on each processed frame, markers on the frames where either wrist is below the panel's
+# threshold, re-marked when the threshold changes; the user's own markers stay.
+confidence = common.sub(addon, "core.confidence")
+ret = bpy.ops.sasl.animate()
+check(ret == {'FINISHED'}, f"animate (confidence) returned {ret}")
+user_marker = scene.timeline_markers.new("my marker", frame=3)
+conf = {}
+for obj, w in ((right, "right"), (left, "left")):
+    got = confidence.values(obj)
+    want = {i + 1: float(ref[f"{w}_prob"][i][int(ref[f"{w}_cell"][i]) - 1]) for i in processed}
+    check(sorted(got) == sorted(want), f"{obj.name}: confidence keys at {sorted(got)[:5]}..., want {sorted(want)[:5]}...")
+    check(all(abs(got[f] - want[f]) < 1e-5 for f in want), f"{obj.name}: confidence values differ from the result's")
+    check(all(0.0 <= v <= 1.0 for v in got.values()), f"{obj.name}: confidence outside 0..1")
+    fc = next(fc for fc in common.sub(addon, "core.keyframes").fcurve_collection(obj) if fc.data_path == '["sasl_confidence"]')
+    check(all(k.interpolation == 'CONSTANT' for k in fc.keyframe_points), f"{obj.name}: confidence keys not constant")
+    conf[w] = want
+
+
+def doubtful_frames(threshold):
+    return sorted(f for f in conf["right"] if min(conf["right"][f], conf["left"][f]) < threshold)
+
+
+def sasl_markers():
+    return sorted(m.frame for m in scene.timeline_markers if m.name.startswith("SASL?"))
+
+
+want = doubtful_frames(s.doubt_threshold)
+check(0 < len(want) < n, f"the test clip has {len(want)} doubtful frames of {n} at {s.doubt_threshold}")
+check(sasl_markers() == want and s.result.doubtful == len(want),
+      f"markers at {sasl_markers()[:8]}... (result {s.result.doubtful}), want {want[:8]}... ({len(want)})")
+s.doubt_threshold = 0.9
+check(sasl_markers() == doubtful_frames(0.9) and s.result.doubtful == len(doubtful_frames(0.9)),
+      "the markers did not follow the threshold")
+scene.frame_set(doubtful_frames(0.9)[0] - 1)
+check(bpy.ops.sasl.next_doubtful() == {'FINISHED'} and scene.frame_current == doubtful_frames(0.9)[0],
+      f"next doubtful frame went to {scene.frame_current}, want {doubtful_frames(0.9)[0]}")
+check(bpy.ops.sasl.next_doubtful(previous=True) == {'FINISHED'} and scene.frame_current == doubtful_frames(0.9)[-1],
+      f"previous doubtful frame (wrapping) went to {scene.frame_current}, want {doubtful_frames(0.9)[-1]}")
+s.doubt_threshold = 0.5
+print(f"confidence: curves on both targets, {len(want)} doubtful frames marked of {n} at 0.5")
+
+# Clear animation removes the keys, the confidence curves, the add-on's markers and the result box.
 check(bpy.ops.sasl.clear_animation() == {'FINISHED'}, "clear_animation failed")
 check(not common.location_curves(addon, right) and not common.location_curves(addon, left), "keys left after clear")
+check(not confidence.values(right) and "sasl_confidence" not in right, "confidence left after clear")
+check(not sasl_markers() and "my marker" in [m.name for m in scene.timeline_markers], "markers wrong after clear")
+check(s.result.frames == 0, "the result box stays after clear")
+check(bpy.ops.sasl.next_doubtful() == {'CANCELLED'}, "next doubtful frame with no analysis did not cancel")
 print(f"ANIMATE OK: {n} keys per target, positions within {TOL}, re-run replaced them, fps {r.fps}/{r.fps_base:.6f}")
