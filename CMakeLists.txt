@@ -13,7 +13,7 @@ set(CMAKE_LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/lib)
 option(SASL_WITH_CUDA "Build the CUDA backend when nvcc is found" ON)
 option(SASL_WITH_PYTHON "Build the pybind11 module for Blender's Python" ON)
 option(SASL_WITH_TESTS "Build the GoogleTest tests" ON)
-# Sanitizer build (issue 7): sasl_core, the CLI and the C++ unit tests with AddressSanitizer and
+# Sanitizer build: sasl_core, the CLI and the C++ unit tests with AddressSanitizer and
 # UndefinedBehaviorSanitizer, -O1, no LTO, CPU only (CUDA and the Python module are switched off:
 # nvcc's host code and a module loaded into an uninstrumented Python do not mix with ASan).
 #   cmake -S . -B build-asan -DSASL_SANITIZE=ON && cmake --build build-asan -j2 && ctest --test-dir build-asan

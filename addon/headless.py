@@ -1,11 +1,11 @@
-"""Batch runs without a window (design section 6):
+"""Batch runs without a window (docs/design.md, "The command line and headless contracts"):
 
     blender -b --factory-startup -P addon/headless.py -- animate VIDEO... --out DIR
             [--model M] [--render] [--backend cpu|cuda] [--preset default|mod|orig] [--set NAME=VALUE]...
             [--interpolation BEZIER|LINEAR|CONSTANT] [--summary-dir DIR]
             [--decoder none|viterbi|posterior|smooth] [--decoder-set NAME=VALUE]...
 
-Per video: DIR/<stem>.blend (our avatar, keyed), DIR/<stem>.csv (PRED.csv columns) and with
+Per video: DIR/<stem>.blend (the bundled avatar, keyed), DIR/<stem>.csv (PRED.csv columns) and with
 --render DIR/<stem>.mp4 (input left, avatar right, the video's frame rate). One summary line per
 video; a failing video is reported and the batch goes on; the exit code is 1 if any failed.
 Outputs are written to hidden part files and renamed into place once all of a video's outputs are

@@ -1,7 +1,8 @@
 """Build the SASL stand-in avatar with bpy only (no external assets).
 
-What it builds (design.md section 6): a smooth, rigged humanoid upper body (hips up) standing at the
-origin, Z up, facing -Y (the camera is on -Y, so the avatar's right side is -X); metres.
+What it builds (docs/design.md, "From cells to the avatar"): a smooth, rigged humanoid upper body
+(hips up) standing at the origin, Z up, facing -Y (the camera is on -Y, so the avatar's right side
+is -X); metres.
 
 * ``SASL_Avatar`` (armature): root, hips, spine, chest, neck, head, shoulder.R/L (clavicles),
   upper_arm.R/L, forearm.R/L, hand.R/L. Each forearm has an IK constraint (chain of 2) aimed at the

@@ -9,8 +9,8 @@ y = 0) at the height of the face centre; axes are the world's: +x is the avatar'
 right), -y is in front of the body (towards the camera), +z is up. The signer's right hand (R) works
 at negative x. Landmarks in these units: face front (0, -0.64, 0), chin (0, -0.6, -0.6), shoulder
 joints (+-1.12, 0.03, -1.29), upper chest (0, -0.75, -1.75) on the surface, hips at z = -4.1; the arm
-reaches 3.5 units from the shoulder; the wrist grid (design section 3) spans x = +-3.5 and
-z = +1.5 .. -4.5.
+reaches 3.5 units from the shoulder; the wrist grid (docs/design.md, "The wrist grid") spans
+x = +-3.5 and z = +1.5 .. -4.5.
 
 Each sign is a choreography of key poses per hand with durations (seconds at 1x speed). Between keys
 the hand follows a minimum-jerk profile (bell-shaped speed, as human reaching does), optionally

@@ -72,7 +72,7 @@ SUBJECTS = {
     "s10": {"skin": (56, 38, 30), "tone": "deepest", "scale": 1.02, "hair": "grey",
             "style": {"speed": 0.92, "amplitude": 1.0, "head": 0.8}, "split": "train",
             "outfits": [("yellow", "short", "black"), ("cocoa", "long", "denim"), ("skyblue", "none", "charcoal")]},
-    # More training subjects (session 7): held-out accuracy grows with every subject the model sees.
+    # Training subjects s11-s16: held-out accuracy grows with every subject the model sees.
     "s11": {"skin": (236, 200, 178), "tone": "very light", "scale": 1.08, "hair": "darkbrown",
             "style": {"speed": 1.12, "amplitude": 1.06, "head": 0.9}, "split": "train",
             "outfits": [("charcoal", "three_quarter", "denim"), ("pink", "short", "khaki"), ("peach", "none", "black")]},
@@ -91,7 +91,7 @@ SUBJECTS = {
     "s16": {"skin": (66, 44, 34), "tone": "very dark", "scale": 0.95, "hair": "darkbrown",
             "style": {"speed": 1.02, "amplitude": 0.98, "head": 1.2}, "split": "train",
             "outfits": [("white", "long", "charcoal"), ("cocoa", "short", "black"), ("purple", "none", "denim")]},
-    # More training subjects (session 8): each one so far paid in held-out accuracy.
+    # Training subjects s17-s24.
     "s17": {"skin": (244, 214, 196), "tone": "very light", "scale": 0.91, "hair": "auburn",
             "style": {"speed": 0.97, "amplitude": 1.12, "head": 1.1}, "split": "train",
             "outfits": [("teal", "long", "khaki"), ("black", "elbow", "denim"), ("beige", "short", "charcoal")]},
@@ -116,7 +116,7 @@ SUBJECTS = {
     "s24": {"skin": (60, 40, 31), "tone": "deepest", "scale": 1.06, "hair": "darkbrown",
             "style": {"speed": 1.1, "amplitude": 1.0, "head": 1.0}, "split": "train",
             "outfits": [("olive", "long", "denim"), ("yellow", "short", "charcoal"), ("black", "three_quarter", "black")]},
-    # More training subjects (session 9), rendered keeping every third frame (make_corpus.py --keep-every 3).
+    # Training subjects s25-s32, rendered keeping every third frame (make_corpus.py --keep-every 3).
     "s25": {"skin": (238, 204, 184), "tone": "very light", "scale": 1.01, "hair": "brown",
             "style": {"speed": 0.93, "amplitude": 1.0, "head": 1.25}, "split": "train",
             "outfits": [("navy", "long", "khaki"), ("peach", "elbow", "charcoal"), ("green", "short", "black")]},
@@ -141,7 +141,7 @@ SUBJECTS = {
     "s32": {"skin": (70, 46, 35), "tone": "very dark", "scale": 0.99, "hair": "black",
             "style": {"speed": 1.0, "amplitude": 0.97, "head": 1.1}, "split": "train",
             "outfits": [("white", "short", "black"), ("olive", "long", "denim"), ("camel", "none", "charcoal")]},
-    # More training subjects (session 10), a little wider in signing style than the earlier ones.
+    # Training subjects s33-s40, a little wider in signing style than s01-s32.
     "s33": {"skin": (242, 210, 188), "tone": "very light", "scale": 1.12, "hair": "grey",
             "style": {"speed": 1.17, "amplitude": 0.88, "head": 1.0}, "split": "train",
             "outfits": [("green", "long", "black"), ("tan", "short", "denim"), ("navy", "none", "khaki")]},

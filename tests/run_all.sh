@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The project's one test command (README, .ci/run): installs what is missing, builds, and runs
 # every tier: C++ unit tests (CTest), Python tests of the module and CLI, Blender tests; then the
-# reliability tiers (issue 7): the C++ unit tests again under AddressSanitizer and
+# reliability tiers: the C++ unit tests again under AddressSanitizer and
 # UndefinedBehaviorSanitizer (build-asan), and the libFuzzer targets for SASL_FUZZ_SECONDS
 # (default 60) each on their seed corpora (build-fuzz). Each says SKIPPED where its compiler
 # support is missing. SASL_RELIABILITY=0 leaves both out (a quick local run).

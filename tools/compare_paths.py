@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Compare the optimised CPU path's answers with the plain per-frame path's (issue 6), video by video.
+"""Compare the optimised CPU path's answers with the plain per-frame path's, video by video.
 
     /usr/bin/python3 tools/compare_paths.py VIDEO... [--model M] [--preset P] [--set NAME=VALUE] [--min 99.9] [--jobs N]
     /usr/bin/python3 tools/compare_paths.py --corpus out/corpus [--seeds 1] [--model M] ...
@@ -8,7 +8,7 @@ Each video goes through `sasl.analyse` twice, as it is and with `plain=true` (wh
 every frame, one OpenCV call per stage, one frame at a time), and the tool counts the frames whose
 processed flag and both cells are equal, and those whose face boxes are equal. It prints one line
 per video that differs and a total; it exits 1 when the share of frames with equal cells is below
---min per cent (default 99.9, issue 6's bar), 2 on bad arguments.
+--min per cent (default 99.9), 2 on bad arguments.
 """
 import argparse
 import csv

@@ -1,6 +1,6 @@
 #!/bin/bash
-# Issue 8's scaling figures: `sasl batch` over many videos against the number of GPUs (1, 2, 4, 8
-# where the machine has them) and workers per GPU, on the GPU machine with binaries built elsewhere.
+# Scaling figures: `sasl batch` over many videos against the number of GPUs (1, 2, 4, 8 where the
+# host has them) and workers per GPU, on a GPU host with binaries built elsewhere.
 #   LD_LIBRARY_PATH=$PWD/.carry/lib tools/gpu_batch_bench.sh [BUILD_DIR] [COPIES]
 # Inputs: the real clips as .y4m (tests/data/generated/real_*.y4m.gz, inflated once), each linked
 # COPIES times (default 8) under its own name, so the batch holds 3 x COPIES videos. Prints one line

@@ -1,6 +1,6 @@
 #!/bin/bash
-# The CUDA issue's benchmark run on the GPU machine (binaries built elsewhere; see docs/benchmarks.md
-# "Running it on the GPU machine"): CPU and CUDA in the same run, every preset, preload (throughput
+# The CUDA benchmark run on a GPU host (binaries built elsewhere; see docs/benchmarks.md, "CUDA on
+# a GPU host"): CPU and CUDA in the same run, every preset, preload (throughput
 # batches), stream, and latency mode (--batch 1), on the real clips and a generated clip as .y4m.
 #   LD_LIBRARY_PATH=$PWD/.carry/lib tools/gpu_bench.sh [BUILD_DIR] [MODEL]
 # Writes the tables to stdout and JSON to $OUT (or /tmp/sasl_gpu_bench).

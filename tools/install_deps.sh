@@ -12,7 +12,7 @@ packages=(
   blender                              # Debian's Blender 3.4 (Python 3.11)
   ffmpeg                               # H.264 for generated clips and renders
   slurm-wlm munge                      # tests/python/test_slurm.py's one-machine Slurm cluster (root)
-  clang libclang-rt-dev                # the sanitizer build and the libFuzzer targets (issue 7)
+  clang libclang-rt-dev                # the sanitizer build and the libFuzzer targets
 )
 missing=()
 for p in "${packages[@]}"; do

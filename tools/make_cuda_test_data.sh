@@ -1,12 +1,12 @@
 #!/bin/sh
 # Writes the clips the CUDA equivalence test (tests/cpp/test_cuda_equivalence.cpp) reads, for a GPU
-# machine without OpenCV's videoio: the real clips as gzip-compressed C444 .y4m, two procedural
+# host without OpenCV's videoio: the real clips as gzip-compressed C444 .y4m, two procedural
 # clips, the astronaut photograph the test builds synthetic clips from, and the face cascade.
 #
 #   tools/make_cuda_test_data.sh [OUT_DIR]     (default tests/data/generated, which git ignores)
 #
 # SASL_SHARED_DIR (default ../shared beside the checkout) is where real/*.mp4 are. About 27 MiB in
-# all; carry OUT_DIR to the GPU machine, or point SASL_CUDA_CLIPS at it there.
+# all; copy OUT_DIR to the GPU host, or point SASL_CUDA_CLIPS at it there.
 set -eu
 cd "$(dirname "$0")/.."
 out=${1:-tests/data/generated}
@@ -31,7 +31,7 @@ $py tools/make_procedural_clip.py --quiet --seed 3 --frames 36 --width 320 --hei
 gzip -6 -c "$tmp/p3.y4m" > "$out/procedural_seed3_320x240.y4m.gz.tmp"
 mv "$out/procedural_seed3_320x240.y4m.gz.tmp" "$out/procedural_seed3_320x240.y4m.gz"
 
-# The face cascade (the GPU machine has no opencv-data).
+# The face cascade (a GPU host without Debian's OpenCV has no opencv-data).
 for cascade in /usr/share/opencv4/haarcascades/haarcascade_frontalface_alt2.xml \
                /usr/share/opencv/haarcascades/haarcascade_frontalface_alt2.xml; do
   if [ -f "$cascade" ]; then cp "$cascade" "$out/"; break; fi
@@ -39,7 +39,7 @@ done
 for photo in /usr/lib/python3/dist-packages/skimage/data/astronaut.png /usr/share/skimage/data/astronaut.png; do
   if [ -f "$photo" ]; then cp "$photo" "$out/astronaut.png"; break; fi
 done
-# The same photograph as binary PPM: the GPU machine's stand-in imgcodecs reads only that.
+# The same photograph as binary PPM: the stand-in imgcodecs (tools/gpu_stubs) reads only that.
 [ -f "$out/astronaut.png" ] && $py -c 'import cv2, sys; cv2.imwrite(sys.argv[2], cv2.imread(sys.argv[1]))' \
     "$out/astronaut.png" "$out/astronaut.ppm"
 ls -l "$out"

@@ -4,9 +4,9 @@
 The signer is a real face photograph (the astronaut from scikit-image, cut out once with GrabCut)
 on a drawn neck and dark-shirted torso, with two skin-coloured arms (shoulder -> elbow -> wrist,
 hand blob at the wrist) whose wrists follow a seeded random smooth motion inside the 14x12 wrist
-grid of design section 3. The arms take the hue of the face's nose patch, so the nose-hue skin
-detection of design section 2 finds them, and they move fast enough that frame differencing passes
-the 7000-pixel motion gate on most frames.
+grid (docs/design.md, "The wrist grid"). The arms take the hue of the face's nose patch, so the
+nose-hue skin detection (docs/design.md, "Pipeline stages per frame") finds them, and they move fast
+enough that frame differencing passes the 7000-pixel motion gate on most frames.
 
 Outputs: an .mp4 (ffmpeg + libx264 yuv420p when available, else OpenCV 'mp4v'), an optional raw
 .y4m (C444 full-range YCbCr as OpenCV's YCrCb, or C420jpeg as OpenCV's I420 -- the conversions the
@@ -62,7 +62,7 @@ SRC_CORE_ELLIPSE = ((225, 112), (40, 55))   # GrabCut "surely head"
 
 REF_W, REF_H = 640, 480
 FACE_W_REF = 116.0                     # drawn face-box width at 640x480 (design wants ~100-130 px)
-GATE_PIXELS_REF = 7000                 # design section 2 motion gate at 640x480
+GATE_PIXELS_REF = 7000                 # the motion gate at 640x480 (docs/design.md)
 DIFF_THRESHOLD = 20
 
 NAMED_COLOURS = {  # RGB
@@ -296,7 +296,7 @@ class Layout:
         w = self.w
         self.k = self.w / SRC_FACE[2]                  # photograph -> frame scale
         self.cx, self.cy = W / 2.0, 0.29 * H           # nominal face centre
-        s = w / 2.0                                    # grid cell side (design section 3)
+        s = w / 2.0                                    # grid cell side (docs/design.md, "The wrist grid")
         self.s = s
         self.grid = (self.cx - 7 * s, self.cy - 3 * s, self.cx + 7 * s, self.cy + 9 * s)
         self.shoulder_y = self.cy + 1.5 * w

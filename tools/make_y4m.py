@@ -1,6 +1,6 @@
 #!/usr/bin/python3
 """Convert a video OpenCV can read into YUV4MPEG2 (.y4m), for machines without OpenCV's videoio
-(the GPU machine): native/src/video.cpp reads .y4m itself.
+(a GPU host without Debian's OpenCV): native/src/video.cpp reads .y4m itself.
 
 Writes C444 (no chroma subsampling: full-range YCbCr as OpenCV's COLOR_BGR2YCrCb, planes Y, Cb, Cr,
 the layout sasl::Y4mWriter writes and the reader expects), or C420jpeg with --420 (OpenCV's I420).

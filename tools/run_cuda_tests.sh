@@ -1,7 +1,8 @@
 #!/bin/bash
-# Runs the CUDA backend's checks with binaries built elsewhere (it builds nothing): for the GPU
-# machine, where the build folder, tests/data/generated (tools/make_cuda_test_data.sh) and a folder
-# of the OpenCV/libsvm shared libraries are carried and LD_LIBRARY_PATH points at the latter.
+# Runs the CUDA backend's checks with binaries built elsewhere (it builds nothing): for a GPU host
+# without Debian's OpenCV, where the build folder, tests/data/generated
+# (tools/make_cuda_test_data.sh) and a folder of the OpenCV/libsvm shared libraries are carried and
+# LD_LIBRARY_PATH points at the latter.
 #
 #   LD_LIBRARY_PATH=$PWD/.carry/lib tools/run_cuda_tests.sh [BUILD_DIR] [--sanitize] [--gpu-faces]
 #
@@ -45,7 +46,7 @@ status=0
 cascade=()
 system_cascade=/usr/share/opencv4/haarcascades/haarcascade_frontalface_alt2.xml
 if [ ! -f "$system_cascade" ] && [ -f "$data/haarcascade_frontalface_alt2.xml" ]; then
-  # The GPU machine has no Debian opencv-data: the tests that use the built-in default cascade
+  # On a GPU host without Debian's opencv-data, the tests that use the built-in default cascade
   # (BatchCuda, CudaFaceGpu) find it where Debian puts it when this user may write there.
   mkdir -p "$(dirname "$system_cascade")" 2> /dev/null && cp "$data/haarcascade_frontalface_alt2.xml" "$system_cascade" 2> /dev/null ||
     echo "note: $system_cascade missing and not writable: the tests that need it skip or fail"

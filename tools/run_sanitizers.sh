@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The C++ unit tests once more under AddressSanitizer and UndefinedBehaviorSanitizer (issue 7):
+# The C++ unit tests once more under AddressSanitizer and UndefinedBehaviorSanitizer:
 # configures build-asan with -DSASL_SANITIZE=ON (-fsanitize=address,undefined, -O1, no LTO, CPU
 # only, no Python module), builds sasl_unit_tests and runs the CTest suite; a sanitizer report fails
 # the test it happened in. GPU tests skip as they do without a GPU.

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Runs the headless batch (addon/headless.py) as a Slurm job array (issue 9). Standard library only.
+"""Runs the headless batch (addon/headless.py) as a Slurm job array. Standard library only.
 
     slurm_batch.py submit VIDEO_OR_FOLDER... [--list FILE] --out DIR [--tasks N] [--gpu [N]] [--partition P]
                    [--render] [--model M] [--preset P] [--set NAME=VALUE]... [--time T] [--mem M]

@@ -416,7 +416,7 @@ int cmd_train(const Args& a) {
     if (!quiet) std::printf("mirrored: %zu frames and as many mirror images (wrists swapped)\n", mirrored.size());
   }
   TrainReport report;
-  // Our own lines always (unless --quiet); libsvm's optimiser chatter only with --verbose.
+  // sasl's own lines always (unless --quiet); libsvm's optimiser chatter only with --verbose.
   auto log = [quiet, verbose](const std::string& line) {
     const bool ours = line.rfind("grid search", 0) == 0 || line.rfind("training ", 0) == 0;
     if (!quiet && (ours || verbose)) std::fprintf(stderr, "%s", line.c_str());
@@ -710,7 +710,8 @@ int main(int argc, char** argv) {
   // Every frame allocates and frees images of a few hundred kilobytes (decoded frames, masks) on
   // several threads. glibc's defaults hand such blocks back to the kernel and fault them in again
   // on the next frame, and page faults are dear on virtual machines (a third of the time streaming
-  // on the 2-core VM): keep freed memory for reuse instead (32 MiB: glibc's largest mmap threshold).
+  // on 2 cores of an AMD EPYC VM): keep freed memory for reuse instead (32 MiB: glibc's largest mmap
+  // threshold).
   mallopt(M_MMAP_THRESHOLD, 32 << 20);
   mallopt(M_TRIM_THRESHOLD, 256 << 20);
   try {

@@ -279,7 +279,8 @@ PYBIND11_MODULE(_core, m) {
       py::arg("csv_out") = "", py::arg("decoder") = std::map<std::string, std::string>{},
       "Analyse a video. model may be None (extraction only). progress(done, total) -> False cancels "
       "(raises Cancelled). Returns a dict of NumPy arrays, one row per frame, and the parameters used. "
-      "csv_out: also write PRED.csv (design section 5) there, atomically. decoder: the temporal decoder's "
+      "csv_out: also write PRED.csv (docs/design.md, \"The command line and headless contracts\") there, "
+      "atomically. decoder: the temporal decoder's "
       "parameters ({'decoder': 'viterbi'}, see decoder_param_table); right_cell/left_cell are then the "
       "decoder's and svm_right_cell/svm_left_cell the SVMs' own.");
 

@@ -1,5 +1,6 @@
-// The CPU backend: the thesis's pipeline on OpenCV (design section 2). Stage order and the state
-// carried across frames are the same for every preset; the presets differ only in parameters.
+// The CPU backend: the thesis's pipeline on OpenCV (docs/design.md, "Pipeline stages per frame").
+// Stage order and the state carried across frames are the same for every preset; the presets
+// differ only in parameters.
 // The per-frame decisions (faces, gate, nose patch, alignment) are shared with the CUDA backend
 // (pipeline.hpp); this file holds the stage functions and the CPU's image work.
 #include "cpu_backend.hpp"

@@ -1,4 +1,4 @@
-// The CPU backend's optimised path (issue 6; the plain per-frame OpenCV path, p.plain, is
+// The CPU backend's optimised path (the plain per-frame OpenCV path, p.plain, is
 // CpuStages in cpu_backend.cpp): the same decisions (pipeline.hpp) and the same masks, computed
 //
 // - with face tracking (face_tracker.hpp, chosen by make_host_face_detector),

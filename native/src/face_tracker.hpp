@@ -1,4 +1,4 @@
-// Face tracking (issue 6): search near the previous frame's face instead of the whole frame.
+// Face tracking: search near the previous frame's face instead of the whole frame.
 //
 // Every detector takes the face that pipeline::FaceContinuity says: while the previous frame had a
 // face, the biggest one near it (grouped from the cascade windows inside the previous face grown by

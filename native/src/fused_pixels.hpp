@@ -1,4 +1,4 @@
-// The CPU backend's per-pixel stages fused into single passes (issue 6), each giving exactly the
+// The CPU backend's per-pixel stages fused into single passes, each giving exactly the
 // masks of the plain path's separate OpenCV calls (stages.hpp):
 //
 //   frame_difference_count   absdiff, threshold and countNonZero of the motion mask in one pass

@@ -1,5 +1,6 @@
-// The wrist grid of design section 3: square cells of side s = face width * cell_per_face, the grid's
-// top-left corner origin_left cells left of and origin_up cells above the face centre.
+// The wrist grid (docs/design.md, "The wrist grid"): square cells of side s = face width *
+// cell_per_face, the grid's top-left corner origin_left cells left of and origin_up cells above
+// the face centre.
 #include "sasl/grid.hpp"
 
 #include <algorithm>

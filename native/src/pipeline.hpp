@@ -1,8 +1,8 @@
-// The per-frame orchestration that every backend shares (design section 2): face selection and
-// reuse, the reference face, the length scale, the motion gate, the nose patch, the alignment
-// shift and the stage images. A backend supplies only the image work (FrameStages) and a face
-// detector (FaceDetector); run_frame() calls them in one fixed order, so the CPU and CUDA backends
-// take the same decisions from the same intermediate results.
+// The per-frame orchestration that every backend shares (docs/design.md, "Pipeline stages per
+// frame"): face selection and reuse, the reference face, the length scale, the motion gate, the
+// nose patch, the alignment shift and the stage images. A backend supplies only the image work
+// (FrameStages) and a face detector (FaceDetector); run_frame() calls them in one fixed order, so
+// the CPU and CUDA backends take the same decisions from the same intermediate results.
 //
 // Internal to the native library and the CUDA backend (cuda/ includes it); not installed.
 #pragma once
@@ -68,7 +68,8 @@ bool find_biggest_face(const ExtractionParams& p, cv::Size frame, const MultiSca
 // / face_track_size to x face_track_size; a near face is one grouped from the windows there
 // (NearSearch).
 // A face that jumps across the frame from one frame to the next is a false detection far more
-// often than a face (docs/benchmarks.md, session 7: a shirt, the top of the head, a hand).
+// often than a face (docs/benchmarks.md, "Which face a frame takes": a shirt, the top of the head,
+// a hand).
 class FaceContinuity {
  public:
   explicit FaceContinuity(const ExtractionParams& p);

@@ -1,5 +1,6 @@
-// Training both wrist SVMs (design section 4): libsvm C-SVC with an RBF kernel, optionally after a
-// grid search over (log2 C, log2 gamma) as libsvm's tools/grid.py runs it (grid_search.cpp).
+// Training both wrist SVMs (docs/design.md, "Classification"): libsvm C-SVC with an RBF kernel,
+// optionally after a grid search over (log2 C, log2 gamma) as libsvm's tools/grid.py runs it
+// (grid_search.cpp).
 //
 // Log contract: every call of `log` gets one complete line, ending in '\n'.
 #include <signal.h>

@@ -91,7 +91,8 @@ class CaptureSource final : public FrameSource {
 };
 
 // YUV4MPEG2: a text header, then "FRAME" + planar 8-bit Y, U, V. Read without videoio so that
-// machines without OpenCV's video stack (the GPU machine) can still be fed real frames.
+// machines without OpenCV's video stack (a GPU host without Debian's OpenCV) can still be
+// fed real frames.
 class Y4mSource final : public FrameSource {
  public:
   explicit Y4mSource(const std::string& path) : path_(path), in_(path, std::ios::binary) {
@@ -274,7 +275,7 @@ bool looks_like_y4m(const std::string& path) {
 }  // namespace
 
 std::unique_ptr<FrameSource> open_video(const std::string& path, bool preload) {
-  // FFmpeg prints its own complaints ("moov atom not found") on stderr before we can say ours;
+  // FFmpeg prints its own complaints ("moov atom not found") on stderr before sasl can say its own;
   // OpenCV reads this once, at its first use of FFmpeg. -8 is AV_LOG_QUIET. A user's value wins.
   static const bool quiet_ffmpeg = setenv("OPENCV_FFMPEG_LOGLEVEL", "-8", 0) == 0;
   (void)quiet_ffmpeg;

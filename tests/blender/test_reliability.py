@@ -1,7 +1,7 @@
-"""Reliability of the add-on (issue 7): each case gets a clear message and a defined result.
+"""Reliability of the add-on: each case gets a clear message and a defined result.
 
   blender -b --factory-startup --python-exit-code 1 -P this.py -- scene VIDEO TMPDIR
-      in one session: no target rig / a target not in the scene, targets deleted while the
+      in one Blender run: no target rig / a target not in the scene, targets deleted while the
       (modal) analysis runs, cancelling it, relative paths in an unsaved file, re-runs, undo, the
       CUDA backend where there is no CUDA device, the saved `running` flag. Prints RELIABILITY OK.
   blender -b --factory-startup FILE.blend --python-exit-code 1 -P this.py -- playback FILE.csv
@@ -279,7 +279,7 @@ def scene_mode(video, tmp):
     check(len(curves_at(left)[0]) == processed_frames, "the modal run did not key the new left target")
 
     # --- Unsaved file: '//' paths have no folder ----------------------------------------------------
-    check(not bpy.data.filepath, "the session file is saved already")
+    check(not bpy.data.filepath, "the open Blender file is saved already")
     listing = sorted(os.listdir(tmp))
     s.video = "//" + os.path.basename(video)
     refused("unsaved file, video relative to the .blend", "has not been saved yet")

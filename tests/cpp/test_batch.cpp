@@ -1,6 +1,6 @@
-// The batch of many videos (sasl/batch.hpp, issue 8): workers share the videos out and the results
+// The batch of many videos (sasl/batch.hpp): workers share the videos out and the results
 // come back in input order, equal to analysing each video on its own; a bad video is reported in
-// its turn and the others go on. On the GPU machine: two workers on one GPU against one.
+// its turn and the others go on. On a GPU host: two workers on one GPU against one.
 #include <gtest/gtest.h>
 
 #include <cstdio>
@@ -20,14 +20,14 @@ using namespace sasl;
 
 namespace {
 
-// A small .y4m (read without videoio, so this runs on the GPU machine too): the astronaut's face
-// where the photo is found (a grey oval otherwise), and a skin-coloured block moving like a hand.
+// A small .y4m (read without videoio, so this runs on a GPU host without it too): the astronaut's
+// face where the photo is found (a grey oval otherwise), and a skin-coloured block moving like a hand.
 std::string write_clip(const fs::path& dir, const std::string& name, int frames, int seed) {
   const cv::Size size(320, 240);
   cv::Mat head;
   std::string photo = SASL_ASTRONAUT_PNG;
   if (photo.empty() || !fs::exists(photo)) photo = sasl_test::source_dir() + "/tests/data/generated/astronaut.png";
-  // The GPU machine may carry only the PPM copy (tools/make_cuda_test_data.sh writes both).
+  // A GPU host without Debian's OpenCV may carry only the PPM copy (make_cuda_test_data.sh writes both).
   if (!fs::exists(photo)) photo = sasl_test::source_dir() + "/tests/data/generated/astronaut.ppm";
   if (fs::exists(photo)) {
     const cv::Mat p = cv::imread(photo);

@@ -23,7 +23,7 @@ namespace {
 const std::string kModel = sasl_test::source_dir() + "/models/default.saslmodel";
 const std::string kSmallClip = std::string(SASL_SHARED_DIR) + "/real/asl_soup_320x240.mp4";
 
-// The clip when OpenCV can read it here (the GPU machine has no videoio).
+// The clip when OpenCV can read it here (a GPU host may have no videoio).
 bool readable(const std::string& path) {
   try {
     open_video(path);

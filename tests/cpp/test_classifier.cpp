@@ -7,8 +7,8 @@
 //
 //   [cuda-classifier] CLIP PRESET: N frames, cells equal a/N (right b, left c), max |p diff| d
 //
-// Clips: tests/data/generated/real_*.y4m[.gz] (tools/make_cuda_test_data.sh; the GPU machine has
-// no videoio), under $SASL_CUDA_CLIPS, ./tests/data/generated or the source tree, else
+// Clips: tests/data/generated/real_*.y4m[.gz] (tools/make_cuda_test_data.sh; for a GPU host
+// without videoio), under $SASL_CUDA_CLIPS, ./tests/data/generated or the source tree, else
 // SASL_SHARED_DIR/real/*.mp4 where OpenCV can read them. The CUDA tests skip without a device.
 #include <gtest/gtest.h>
 
@@ -140,7 +140,7 @@ std::vector<cv::Mat> read_clip(const fs::path& path) {
   }
 }
 
-// The installed default cascade, else a copy beside the clips (the GPU machine has no opencv-data).
+// The installed default cascade, else a copy beside the clips (for a GPU host without opencv-data).
 std::string cascade_file() {
   std::error_code ec;
   if (fs::exists("/usr/share/opencv4/haarcascades/haarcascade_frontalface_alt2.xml", ec)) return "";

@@ -1,4 +1,4 @@
-// The CPU backend's optimised path (issue 6: face tracking, fused per-pixel passes, frames in
+// The CPU backend's optimised path (face tracking, fused per-pixel passes, frames in
 // parallel) against the plain per-frame OpenCV path (ExtractionParams::plain), which stays the
 // reference:
 //

@@ -14,7 +14,7 @@
 // backend is refused with a clear message then.
 //
 // Clips: tests/data/generated/{real,procedural}_*.y4m[.gz] (tools/make_cuda_test_data.sh writes
-// them; the GPU machine has no videoio, so the real .mp4 clips travel as .y4m), looked for under
+// them; a GPU host may have no videoio, so the real .mp4 clips travel as .y4m), looked for under
 // $SASL_CUDA_CLIPS, ./tests/data/generated and the source tree ($SASL_SOURCE_DIR where set, else the
 // build's; test_paths.hpp); SASL_SHARED_DIR/real/*.mp4 where
 // OpenCV can read them and no .y4m of the same clip was found; and synthetic clips made here from
@@ -154,8 +154,8 @@ std::vector<fs::path> generated_files(const std::string& prefix) {
   return out;
 }
 
-// The default cascade where Debian installs it, else a copy beside the clips (the GPU machine has
-// no opencv-data): tools/make_cuda_test_data.sh copies it there.
+// The default cascade where Debian installs it, else a copy beside the clips (for a GPU host
+// without opencv-data): tools/make_cuda_test_data.sh copies it there.
 std::string cascade_file() {
   const char* installed = "/usr/share/opencv4/haarcascades/haarcascade_frontalface_alt2.xml";
   std::error_code ec;

@@ -6,7 +6,7 @@
 //
 // Frames: the astronaut photo (also pasted into webcam-sized frames), synthetic images, and frames
 // of the clips found by clip_dirs(): .mp4 through OpenCV's videoio, .y4m and .y4m.gz without it
-// (tools/make_cuda_test_data.sh makes those for a GPU machine without videoio).
+// (tools/make_cuda_test_data.sh makes those for a GPU host without videoio).
 #if __has_include("face_detect.hpp")  // built with CUDA (the header comes with sasl_cuda)
 
 #include <gtest/gtest.h>
@@ -158,7 +158,7 @@ std::string astronaut_path() {
   if (std::string(SASL_ASTRONAUT_PNG).size()) candidates.emplace_back(SASL_ASTRONAUT_PNG);
   for (const fs::path& dir : clip_dirs()) {
     candidates.push_back(dir / "astronaut.png");
-    candidates.push_back(dir / "astronaut.ppm");  // the GPU machine may carry only this copy
+    candidates.push_back(dir / "astronaut.ppm");  // a GPU host may carry only this copy
   }
   for (const fs::path& p : candidates) {
     std::error_code ec;

@@ -1,4 +1,4 @@
-// Running out of device memory (issue 7): the CUDA backend keeps fewer frames in flight and the GPU
+// Running out of device memory: the CUDA backend keeps fewer frames in flight and the GPU
 // SVM takes fewer rows at once, says so in warnings(), and gives the same answers as with memory to
 // spare. The device really is full: DeviceMemoryBallast takes all but a few megabytes of it.
 // Skips without a CUDA device.

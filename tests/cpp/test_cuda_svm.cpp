@@ -283,7 +283,7 @@ TEST_F(CudaSvmGpu, BundledDefaultModelMatchesLibsvm) {
   if (!std::filesystem::exists(path)) GTEST_SKIP() << path << " not found";
   const sasl::WristModel model = sasl::WristModel::load(path);
   // 250 rows a wrist: libsvm's own prediction over the bundled model's 37,000 support vectors is
-  // the slow side (1,000 rows took five minutes on the GPU machine)
+  // the slow side (1,000 rows took five minutes on a GPU host)
   expect_gpu_matches_libsvm(model.right(), queries(9, 250, 43, 9), "default model, right wrist");
   expect_gpu_matches_libsvm(model.left(), queries(9, 250, 44, 9), "default model, left wrist");
 }

@@ -211,7 +211,7 @@ TEST(Decoder, AnalyseVideoDecodesTheSvmProbabilities) {
   const std::string clip = sasl_test::source_dir() + "/examples/demo_signer.mp4";
   try {
     open_video(clip);
-  } catch (const Error& e) {  // the GPU machine has no videoio
+  } catch (const Error& e) {  // a GPU host may have no videoio
     GTEST_SKIP() << e.what();
   }
   const WristModel model = WristModel::load(sasl_test::source_dir() + "/models/default.saslmodel");

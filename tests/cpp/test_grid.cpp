@@ -1,4 +1,4 @@
-// The wrist grid of design section 3.
+// The wrist grid (docs/design.md, "The wrist grid").
 #include <gtest/gtest.h>
 
 #include "sasl/error.hpp"

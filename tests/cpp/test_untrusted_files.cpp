@@ -1,4 +1,4 @@
-// Files from anyone (issue 7): sizes and counts read from model, labels and feature files are
+// Files from anyone: sizes and counts read from model, labels and feature files are
 // checked before they are used, and the in-memory entry points the fuzz targets (tests/fuzz) call
 // read exactly what the file readers read. The tests named for a fix say what the crafted file did
 // before it (undefined behaviour the sanitizer build aborts on, or an exception other than

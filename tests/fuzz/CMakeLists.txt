@@ -1,4 +1,4 @@
-# libFuzzer targets (issue 7): built with -DSASL_FUZZ=ON and clang, which also builds sasl_core with
+# libFuzzer targets: built with -DSASL_FUZZ=ON and clang, which also builds sasl_core with
 # -fsanitize=fuzzer-no-link,address,undefined (top-level CMakeLists.txt). tools/run_fuzzers.sh
 # configures build-fuzz, builds these and runs each for a bounded time on a copy of corpus/<name>/.
 #   fuzz_model     .saslmodel bytes -> WristModel::load_from_memory, then predict

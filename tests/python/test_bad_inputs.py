@@ -1,4 +1,4 @@
-"""Issue 7, reliability: every bad or unusual input gives one clear line on stderr and a non-zero exit,
+"""Reliability: every bad or unusual input gives one clear line on stderr and a non-zero exit,
 or a defined result (docs/formats.md), never a crash, a hang or a half-written output.
 
 Videos, models, labels, the headless Blender batch, a 10-minute run's memory, and outputs that are
@@ -721,7 +721,7 @@ def test_bad_labels_refused(sasl_bin, features, tmp_path, content, words):
 
 def test_labels_edge_cases_that_are_accepted(sasl_bin, features, tmp_path):
     """A spreadsheet's UTF-8 mark before the header; wrists far outside the grid (clamped into its edge
-    cells, design section 3)."""
+    cells: docs/design.md, "The wrist grid")."""
     feat, _, processed = features
     frames = sorted(processed)[:6]
     labels = tmp_path / "labels.csv"

@@ -1,7 +1,7 @@
-"""Batches of videos over several workers (issue 8): `sasl batch` and headless --devices give each
-video what it gets alone, in input order, name a bad video and go on. On this machine the workers are
+"""Batches of videos over several workers: `sasl batch` and headless --devices give each
+video what it gets alone, in input order, name a bad video and go on. Here the workers are
 CPU ones (--devices cpu --jobs 2); the same code shares videos over GPUs (tests/cpp/test_batch.cpp
-runs two workers on one GPU on the GPU machine)."""
+runs two workers on one GPU on a GPU host)."""
 import subprocess
 
 import pytest

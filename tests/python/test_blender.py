@@ -124,8 +124,8 @@ def test_avatar_rig_reaches_targets_naturally():
 
 
 def test_reliability_cases_in_blender(tmp_path):
-    """Issue 7 in one Blender session: no target rig, targets deleted mid-run, cancelling half way,
-    '//' paths in an unsaved file, re-runs, undo, CUDA chosen without a CUDA device, the running flag."""
+    """The add-on's reliability cases in one Blender run: no target rig, targets deleted mid-run,
+    cancelling half way, '//' paths in an unsaved file, re-runs, undo, CUDA chosen without a CUDA device, the running flag."""
     out = run_blender(SCRIPTS / "test_reliability.py", "scene", real_clip(SHORT_CLIP), tmp_path)
     assert "RELIABILITY OK" in out
     if "SASL-CUDA-FALLBACK-RUN-DONE" in out:  # the operator's own report, as Blender printed it

@@ -1,5 +1,6 @@
-"""The CLI's contract (design section 5): PRED.csv columns, stage dumps, and bad input refused
-with one clear line, a non-zero exit and no output file left behind."""
+"""The CLI's contract (docs/design.md, "The command line and headless contracts"): PRED.csv
+columns, stage dumps, and bad input refused with one clear line, a non-zero exit and no output file
+left behind."""
 import csv
 
 import pytest
@@ -119,7 +120,7 @@ def test_unknown_option_is_a_usage_error(sasl_bin, tmp_path):
     assert r.returncode == 2 and "unknown option --modle" in r.stderr
 
 
-# `sasl bench` (design section 7): per-stage and end-to-end figures, the machine, JSON.
+# `sasl bench` (docs/design.md, "Measuring"): per-stage and end-to-end figures, the machine, JSON.
 
 BENCH_STAGES = ["decode", "face", "skin", "motion", "morphology", "align_resize", "svm"]
 

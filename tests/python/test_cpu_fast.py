@@ -1,6 +1,6 @@
-"""The CPU backend's optimised path (issue 6) against the plain per-frame OpenCV path
+"""The CPU backend's optimised path against the plain per-frame OpenCV path
 (`--set plain=true`) through the CLI: the same PRED.csv on a generated clip for every preset, the
-bench's plain baseline beside our figures, and the speed switches in `sasl params`."""
+bench's plain baseline beside the optimised figures, and the speed switches in `sasl params`."""
 import csv
 import json
 import subprocess

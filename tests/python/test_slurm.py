@@ -1,4 +1,4 @@
-"""Cluster batches on Slurm (issue 9): tools/slurm_batch.py on a real one-machine Slurm cluster.
+"""Cluster batches on Slurm: tools/slurm_batch.py on a real one-machine Slurm cluster.
 
 The cluster: munged, slurmctld and two slurmd (nodes n1 and n2, one CPU each, on 127.0.0.1 with ports of
 their own), all started here in a temporary folder from Debian's slurm-wlm and munge (installed with apt-get

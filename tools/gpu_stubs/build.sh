@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Builds the two stand-in libraries into DIR (default .carry/lib) for the GPU machine and copies
+# Builds the two stand-in libraries into DIR (default .carry/lib) for a GPU host and copies
 # there the real shared libraries the binaries need besides them (OpenCV core, imgproc, video,
 # objdetect and their closure, libsvm, gtest), leaving out what every Linux has (glibc, libstdc++).
 # Usage: tools/gpu_stubs/build.sh [DIR] [BINARY...]   (binaries default: build/bin/sasl build/bin/sasl_unit_tests)

@@ -1,4 +1,4 @@
-// Stand-in for libopencv_videoio.so.406 on the GPU machine, which has no Debian OpenCV and whose
+// Stand-in for libopencv_videoio.so.406 on a GPU host, which has no Debian OpenCV and whose
 // carry limit (64 MB) cannot take videoio's FFmpeg/GStreamer closure. Every capture fails to open,
 // so sasl reads .y4m there (its own reader) and says "not a video file OpenCV can open" otherwise.
 // Never installed or used on a real Debian machine.

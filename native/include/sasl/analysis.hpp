@@ -1,5 +1,5 @@
 // Video -> per-frame predictions: the one pipeline that the CLI, the Python module and the tests
-// all use (design section 8).
+// all use (docs/design.md, "Overview").
 #pragma once
 #include <atomic>
 #include <functional>
@@ -77,10 +77,11 @@ AnalysisResult analyse_video(const std::string& path, const ExtractionParams& pa
 // Writes the stage images of one frame as PNGs: DIR/frame_000012_1_face.png ... _6_features.png.
 void write_stage_images(const std::string& dir, int frame, const StageImages& st);
 
-// PRED.csv (design section 5), written to a temporary file and renamed.
+// PRED.csv (docs/design.md, "The command line and headless contracts"), written to a temporary
+// file and renamed.
 void write_predictions_csv(const std::string& path, const AnalysisResult& result);
 
-// Feature files (.saslfeat): our binary format, see docs/formats.md.
+// Feature files (.saslfeat): sasl's binary format, see docs/formats.md.
 void write_features_file(const std::string& path, const AnalysisResult& result,
                          const ExtractionParams& params);
 struct FeatureFile {
@@ -90,7 +91,8 @@ struct FeatureFile {
 FeatureFile read_features_file(const std::string& path);
 // The same from a file's bytes in memory (the fuzz targets); `name` stands for the file in messages.
 FeatureFile parse_features_file(std::string_view data, const std::string& name);
-// libsvm text (design section 2): one line per processed frame, label then 1-based index:value.
+// libsvm text (docs/design.md, "Pipeline stages per frame"): one line per processed frame, label
+// then 1-based index:value.
 void write_libsvm_file(const std::string& path, const std::vector<FrameFeatures>& frames,
                        const std::vector<int>& labels /* per frame, or empty for 0 */);
 

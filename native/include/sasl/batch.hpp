@@ -1,4 +1,4 @@
-// Many videos at once (issue 8): workers, each with a backend of its own (a CUDA device, with its
+// Many videos at once: workers, each with a backend of its own (a CUDA device, with its
 // own streams, or the CPU), take the next video from one queue, so that every device stays busy;
 // results come back to the caller in input order, identical to analysing the videos one by one.
 #pragma once

@@ -1,5 +1,5 @@
-// Speed measurements as the thesis made them (design section 7): per-stage frames per second
-// (Table 5.3), end-to-end mean and minimum instantaneous frames per second per video (Table 6.6,
+// Speed measurements as the thesis made them (docs/design.md, "Measuring"): per-stage frames per
+// second (Table 5.3), end-to-end mean and minimum instantaneous frames per second per video (Table 6.6,
 // Figure 6.4), per-frame latency percentiles, and SVM prediction against libsvm's own path. The CLI's
 // `sasl bench` is a thin layer over this; the Python module can use it the same way.
 //

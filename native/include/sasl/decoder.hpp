@@ -1,4 +1,4 @@
-// Temporal decoding of the per-frame wrist cells (beyond the thesis, issue 4). The SVMs decide each
+// Temporal decoding of the per-frame wrist cells (beyond the thesis). The SVMs decide each
 // frame alone; hands move smoothly, so a decoder over a video's processed frames removes isolated
 // mistakes. docs/accuracy.md measures the effect on held-out subjects. Parameters: one struct and
 // one table (as params.hpp), which the CLI's flags, the Python module and the Blender panel use.

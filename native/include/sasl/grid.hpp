@@ -1,4 +1,5 @@
-// The thesis's 168-cell wrist grid (design section 3), laid relative to the frame's face box.
+// The thesis's 168-cell wrist grid (docs/design.md, "The wrist grid"), laid relative to the frame's
+// face box.
 #pragma once
 #include <opencv2/core.hpp>
 

@@ -1,5 +1,6 @@
 // The model artefact: both wrist SVMs (libsvm C-SVC, RBF) plus the extraction and grid parameters
-// they were trained with and a format version (design section 4). One file, `.saslmodel`.
+// they were trained with and a format version (docs/design.md, "Classification"). One file,
+// `.saslmodel`.
 #pragma once
 #include <functional>
 #include <memory>

@@ -1,4 +1,4 @@
-// Optional per-stage timing of the per-frame pipeline (design section 7, thesis Table 5.3).
+// Optional per-stage timing of the per-frame pipeline (docs/design.md, "Measuring"; thesis Table 5.3).
 // Whoever wants figures hands a StageTimes to the extractor (Extractor::set_stage_times) or to
 // analyse_video (AnalysisOptions::timing); the stages add their wall time to it. Without a pointer
 // no clock is read: the pipeline then does exactly what it does untimed.

@@ -1,16 +1,16 @@
 #!/bin/bash
-# One GPU-machine session's checks and figures in one call (device time is scarce; each step has
-# its own time limit so a slow step cannot starve the ones after it; the CUDA tests take about 6
-# minutes, most of it libsvm checking the bundled model). Binaries built elsewhere.
-#   LD_LIBRARY_PATH=$PWD/.carry/lib tools/gpu_session.sh [BUILD_DIR]
+# The CUDA checks and figures on a GPU host in one call, with binaries built elsewhere (each step
+# has its own time limit so a slow step cannot starve the ones after it; the CUDA tests take about
+# 6 minutes, most of it libsvm checking the bundled model).
+#   LD_LIBRARY_PATH=$PWD/.carry/lib tools/gpu_checks.sh [BUILD_DIR]
 # Steps: the card; the CUDA test suite with the GPU cascade (tools/run_cuda_tests.sh, including the
 # out-of-memory tests); the benchmark table (tools/gpu_bench.sh, real clip); the several-videos
 # scaling (tools/gpu_batch_bench.sh); an Nsight Systems profile of one CUDA run where nsys exists;
-# compute-sanitizer last. Step logs under $OUT (or /tmp/sasl_gpu_session); their folders end up in logs.tgz.
+# compute-sanitizer last. Step logs under $OUT (or /tmp/sasl_gpu_checks); their folders end up in logs.tgz.
 set -uo pipefail
 cd "$(dirname "$0")/.."
 build=${1:-build}
-out=${OUT:-/tmp/sasl_gpu_session}
+out=${OUT:-/tmp/sasl_gpu_checks}
 mkdir -p "$out"
 export SASL_SOURCE_DIR=$PWD
 data=tests/data/generated
@@ -51,6 +51,6 @@ fi
 step 110 sanitizer env OUT="$out/sanitize" bash tools/run_cuda_tests.sh "$build" --sanitize-only
 grep -E '^== compute|ERROR SUMMARY|^== done' "$out/sanitizer.txt"
 
-# The device tool brings back only a few files: the step folders go back as one archive.
+# The step folders as one archive, which is easier to copy back than many files.
 (cd "$out" && tar -czf logs.tgz --exclude=logs.tgz */ 2>/dev/null && rm -rf -- */) || true
 echo "=== logs: $out/*.txt and $out/logs.tgz"
