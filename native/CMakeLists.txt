@@ -17,6 +17,7 @@ add_library(sasl_core STATIC
   src/backends.cpp
   src/analysis.cpp
   src/decoder.cpp
+  src/signer.cpp
   src/batch.cpp
   src/io.cpp
   src/bench.cpp

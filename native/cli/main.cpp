@@ -117,6 +117,12 @@ train options:
                                  make_corpus.py --keep-every K): the model records diff_span times K,
                                  the span that looks as far back on the whole video at its own rate
   --verbose                      also show libsvm's own output
+  --base MODEL                   calibrate MODEL to one signer instead of training SVMs: the labelled
+                                 processed frames of --data (a few corrected frames of that signer's
+                                 video) become exemplars the model consults beside its SVMs; the
+                                 data must be extracted as MODEL was (its parameters are used for
+                                 videos); seconds, not minutes (docs/design.md, "Calibrating to one
+                                 signer")
 
 grid-search options (and --log2c, --log2g, --folds, --threads, --every as for train):
   --kernel auto|rbf              auto: the kernel precomputed per gamma while it fits in 2 GiB
@@ -327,9 +333,10 @@ int cmd_extract(const Args& a) {
 
 // The labelled processed frames of every --data FEATURES|VIDEO LABELS pair (every Nth of each),
 // and the extraction settings they share (train, grid-search).
-std::vector<TrainingSample> load_samples(const Args& a, int every, const GridParams& grid, ExtractionParams& params) {
+std::vector<TrainingSample> load_samples(const Args& a, int every, const GridParams& grid, ExtractionParams& params,
+                                         const ExtractionParams* base = nullptr) {
   const auto data = a.all("--data");
-  const ExtractionParams wanted = extraction_params(a, ExtractionParams::for_preset(Preset::Default));
+  const ExtractionParams wanted = base ? *base : extraction_params(a, ExtractionParams::for_preset(Preset::Default));
   std::vector<TrainingSample> samples;
   bool have_params = false;
   params = wanted;
@@ -347,6 +354,10 @@ std::vector<TrainingSample> load_samples(const Args& a, int every, const GridPar
       print_warnings(source, r);
       ff.params = wanted;
       for (const auto& f : r.frames) ff.frames.push_back(f.features);
+    }
+    if (base) {
+      const std::string diff = describe_differences(*base, ff.params);
+      if (!diff.empty()) throw Error("'" + source + "' was extracted with other settings than the base model: " + diff);
     }
     if (have_params) {
       const std::string diff = describe_differences(params, ff.params);
@@ -378,14 +389,48 @@ std::vector<TrainingSample> load_samples(const Args& a, int every, const GridPar
   return samples;
 }
 
+// sasl train --base MODEL: the base model with the labelled frames of --data as signer exemplars.
+int cmd_calibrate(const Args& a) {
+  for (const char* o : {"--preset", "--set", "--C", "--gamma", "--grid-search", "--log2c", "--log2g", "--folds",
+                        "--no-probability", "--every", "--grid-every", "--mirror", "--kept-every"})
+    if (a.has(o)) throw UsageError(std::string("sasl train --base: ") + o + " does not apply (the base model's "
+                                   "settings and SVMs are kept)");
+  const auto start = std::chrono::steady_clock::now();
+  WristModel model = WristModel::load(a.get("--base"));
+  if (model.grid != GridParams{}) throw Error("sasl train --base: the base model's grid is not the 14x12 grid");
+  ExtractionParams params;
+  const std::vector<TrainingSample> samples = load_samples(a, 1, model.grid, params, &model.extraction);
+  if (samples.empty()) throw Error("sasl train --base: no labelled processed frame in the data (nothing to calibrate with)");
+  SignerExemplars signer;
+  signer.features = model.feature_size();
+  for (const TrainingSample& t : samples) {
+    if (static_cast<int>(t.features.size()) != signer.features)
+      throw Error("sasl train --base: a frame has " + std::to_string(t.features.size()) + " features, the model " +
+                  std::to_string(signer.features));
+    signer.add(t.features.data(), t.right_cell, t.left_cell);
+  }
+  signer.set_scales();
+  model.signer = std::move(signer);
+  model.info = a.get("--info", "calibrated by sasl train --base on " + std::to_string(samples.size()) +
+                                   " frames; base: " + model.info);
+  model.save(a.get("--out"), a.has("--compress"));
+  if (!a.has("--quiet")) {
+    const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    std::printf("calibrated on %zu frames in %.1f s (exemplar distance scales: right %.3g, left %.3g)\nwrote %s\n",
+                samples.size(), seconds, model.signer.scale_right, model.signer.scale_left, a.get("--out").c_str());
+  }
+  return 0;
+}
+
 int cmd_train(const Args& a) {
   check_options(a, {"--data", "--out", "--preset", "--set", "--backend", "--preload", "--quiet", "--C", "--gamma",
                     "--grid-search", "--log2c", "--log2g", "--folds", "--threads", "--no-probability", "--info",
-                    "--verbose", "--every", "--grid-every", "--mirror", "--compress", "--kept-every"});
+                    "--verbose", "--every", "--grid-every", "--mirror", "--compress", "--kept-every", "--base"});
   if (!a.positional.empty()) throw UsageError("sasl train takes its inputs as --data FEATURES|VIDEO LABELS");
   const auto data = a.all("--data");
   if (data.empty()) throw UsageError("sasl train needs at least one --data FEATURES|VIDEO LABELS");
   if (!a.has("--out")) throw UsageError("sasl train needs --out MODEL");
+  if (a.has("--base")) return cmd_calibrate(a);
 
   SvmParams svm;
   if (a.has("--C")) svm.C = parse_double("--C", a.get("--C"));

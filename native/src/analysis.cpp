@@ -168,6 +168,9 @@ AnalysisResult analyse_video(const std::string& path, const ExtractionParams& pa
     std::vector<WristPrediction> cells = classifier->predict(rows.data(), static_cast<int>(which.size()),
                                                              options.with_probabilities);
     if (cells.size() != which.size()) throw Error("the classifier returned a wrong number of predictions");
+    if (!model->signer.empty())
+      for (size_t k = 0; k < which.size(); ++k)
+        model->signer.apply(&rows[k * static_cast<size_t>(model->feature_size())], model->grid, cells[k]);
     for (size_t k = 0; k < which.size(); ++k) batch_out[which[k]].cells = std::move(cells[k]);
     if (times) times->predicted_frames += static_cast<int64_t>(which.size());
   };

@@ -581,6 +581,8 @@ SvmParams take_svm_params(HeaderValues& h, const std::string& prefix) {
 struct ModelFileParts {
   std::map<std::string, std::string> header;
   std::string_view right_svm, left_svm;
+  std::string_view signer;  // empty: not calibrated to a signer
+  bool has_signer = false;
 };
 
 ModelFileParts split_model_file(std::string_view data) {
@@ -642,7 +644,13 @@ ModelFileParts split_model_file(std::string_view data) {
   read_section("right_svm", parts.right_svm);
   if (!next_line(line)) throw Error("no left_svm section (truncated)");
   read_section("left_svm", parts.left_svm);
-  if (pos < data.size()) throw Error("unexpected data after the left_svm section");
+  if (pos < data.size()) {
+    next_line(line);
+    if (line.substr(0, 7) != "signer ") throw Error("unexpected data after the left_svm section");
+    read_section("signer", parts.signer);
+    parts.has_signer = true;
+    if (pos < data.size()) throw Error("unexpected data after the signer section");
+  }
   return parts;
 }
 
@@ -714,9 +722,21 @@ void WristModel::save(const std::string& path, bool compressed) const {
   write_svm_params(out, "svm_left", svm_left);
   out += "info=" + escape(info) + "\n";
   out += std::string("preset=") + preset_name(extraction.preset) + "\n";
+  if (!signer.empty()) {
+    out += "signer.exemplars=" + std::to_string(signer.count()) + "\n";
+    out += "signer.k=" + std::to_string(signer.k) + "\n";
+    out += "signer.neighbour_vote=" + format_number(signer.neighbour_vote) + "\n";
+    out += "signer.prior=" + format_number(signer.prior) + "\n";
+    out += "signer.scale_right=" + format_number(signer.scale_right) + "\n";
+    out += "signer.scale_left=" + format_number(signer.scale_left) + "\n";
+  }
   const std::string right_text = svm_to_text(right()), left_text = svm_to_text(left());
   out += "right_svm " + std::to_string(right_text.size()) + "\n" + right_text;
   out += "left_svm " + std::to_string(left_text.size()) + "\n" + left_text;
+  if (!signer.empty()) {
+    const std::string signer_text = signer.to_text();
+    out += "signer " + std::to_string(signer_text.size()) + "\n" + signer_text;
+  }
   write_file_atomically(path, compressed ? gzip_text(out, path) : out);
 }
 
@@ -743,8 +763,34 @@ WristModel WristModel::load_from_memory(std::string_view file_data, const std::s
     m.svm_right = take_svm_params(h, "svm_right");
     m.svm_left = take_svm_params(h, "svm_left");
     m.info = h.has("info") ? h.take("info") : "";
+    const bool calibrated = h.has("signer.exemplars");
+    int exemplars = 0;
+    SignerExemplars signer;
+    if (calibrated) {
+      exemplars = h.take_int("signer.exemplars");
+      signer.k = h.take_int("signer.k");
+      signer.neighbour_vote = h.take_number("signer.neighbour_vote");
+      signer.prior = h.take_number("signer.prior");
+      signer.scale_right = h.take_number("signer.scale_right");
+      signer.scale_left = h.take_number("signer.scale_left");
+      if (exemplars < 1 || signer.k < 1 || !(signer.prior >= 0) || !(signer.neighbour_vote >= 0) ||
+          !(signer.scale_right > 0) || !(signer.scale_left > 0) || !std::isfinite(signer.prior) ||
+          !std::isfinite(signer.neighbour_vote) || !std::isfinite(signer.scale_right) || !std::isfinite(signer.scale_left))
+        throw Error("invalid signer settings");
+    }
     h.expect_empty();
+    if (calibrated != parts.has_signer)
+      throw Error(calibrated ? "no signer section (truncated)" : "a signer section without signer settings");
     if (m.feature_size() < 1) throw Error("no features (feature_width x feature_height is 0)");
+    if (calibrated) {
+      SignerExemplars read = SignerExemplars::from_text(parts.signer, m.feature_size(), m.grid.cell_count());
+      if (read.count() != exemplars)
+        throw Error("signer section: " + std::to_string(read.count()) + " exemplars, the header says " +
+                    std::to_string(exemplars));
+      read.k = signer.k, read.neighbour_vote = signer.neighbour_vote, read.prior = signer.prior;
+      read.scale_right = signer.scale_right, read.scale_left = signer.scale_left;
+      m.signer = std::move(read);
+    }
     // The wrists' sections are independent: read them at once (a big model takes seconds).
     const int features = m.feature_size(), cells = m.grid.cell_count();
     auto load_left = [&parts, features, cells] { return load_section(parts.left_svm, "left_svm", features, cells); };
@@ -778,6 +824,7 @@ WristPrediction WristModel::predict(const std::vector<float>& features, bool wit
   WristPrediction p;
   predict_wrist(right(), x.data(), with_probabilities, grid.cell_count(), p.right_cell, p.right_conf, p.right_prob);
   predict_wrist(left(), x.data(), with_probabilities, grid.cell_count(), p.left_cell, p.left_conf, p.left_prob);
+  signer.apply(features.data(), grid, p);
   return p;
 }
 

@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "sasl/grid.hpp"
+#include "sasl/signer.hpp"
 #include "sasl/params.hpp"
 
 struct svm_model;  // libsvm
@@ -75,6 +76,7 @@ class WristModel {
   GridParams grid;
   SvmParams svm_right, svm_left;  // what each SVM was trained with (grid search may differ per wrist)
   std::string info;               // free text: training data, date, accuracy
+  SignerExemplars signer;         // empty unless calibrated to one signer (sasl/signer.hpp)
 
   int feature_size() const { return extraction.feature_width * extraction.feature_height; }
   int support_vectors_right() const;
