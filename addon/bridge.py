@@ -233,6 +233,40 @@ def analyse_batch(videos, model_path, params, preset="", devices="cpu", jobs=1, 
         raise NativeError(str(e)) from None
 
 
+def frame_features(video, model_path, params, preset="", backend="cpu", progress=None):
+    """Every frame's 40x30 feature image (None where a frame was not processed) and the per-frame
+    face boxes, from one extraction of the video with the model's settings: what a signer model is
+    built from. Thread-safe like analyse()."""
+    m = native()
+    if not video or not os.path.isfile(video):
+        raise NativeError(f"video '{video}' not found" if video else "no video chosen")
+    model = load_model(model_path)
+    try:
+        r = m.analyse(video, None, preset=preset, params=_with_cascade(params), backend=backend, progress=progress,
+                      with_features=True)
+    except m.Cancelled:
+        raise Cancelled() from None
+    except m.Error as e:
+        raise NativeError(str(e)) from None
+    if model.cell_count != 168:
+        raise NativeError("the model's grid is not the 14x12 grid the add-on maps")
+    return r
+
+
+def calibrated_model(base_path, features, right_cells, left_cells, out_path, info=""):
+    """Builds the signer model (the base model with the corrected frames as exemplars) and saves it
+    to out_path, compressed and atomically. Thread-safe."""
+    m = native()
+    if not os.path.isfile(base_path):
+        raise NativeError(f"model '{base_path}' not found")
+    try:
+        model = m.Model.calibrated(base_path, features, right_cells, left_cells, info)
+        model.save(out_path, True)
+    except m.Error as e:
+        raise NativeError(str(e)) from None
+    return out_path
+
+
 def stage_images(video, frame, params, preset="", model_path="", backend="cpu"):
     m = native()
     if not video or not os.path.isfile(video):

@@ -6,8 +6,8 @@ import bpy
 from bpy.props import IntProperty
 
 from . import bridge
-from .core import animate, confidence, preview
-from .core.job import AnalysisJob
+from .core import animate, confidence, preview, signer
+from .core.job import AnalysisJob, SignerJob
 from .properties import decoder_values, param_values, set_param_values
 
 ADDON_ID = __package__
@@ -260,6 +260,164 @@ class SASL_OT_next_doubtful(bpy.types.Operator):
         return {'FINISHED'}
 
 
+class SASL_OT_next_correction(bpy.types.Operator):
+    """Go to the frame where a correction helps most: low confidence, away from the frames already corrected"""
+    bl_idname = "sasl.next_correction"
+    bl_label = "Next frame to correct"
+
+    def execute(self, context):
+        try:
+            frame = signer.next_frame(context.scene.sasl)
+        except (signer.CalibrationError, animate.AnimateError) as e:
+            self.report({'ERROR'}, str(e))
+            return {'CANCELLED'}
+        if frame is None:
+            self.report({'INFO'}, "every analysed frame is corrected")
+            return {'CANCELLED'}
+        context.scene.frame_set(frame)
+        return {'FINISHED'}
+
+
+class SASL_OT_accept_frame(bpy.types.Operator):
+    """Store this frame's wrist positions (the wrist targets as they stand now) as a correction"""
+    bl_idname = "sasl.accept_frame"
+    bl_label = "Accept frame"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    def execute(self, context):
+        s = context.scene.sasl
+        try:
+            c, replaced = signer.accept(s, context.scene.frame_current)
+        except (signer.CalibrationError, animate.AnimateError) as e:
+            self.report({'ERROR'}, str(e))
+            return {'CANCELLED'}
+        self.report({'INFO'}, f"frame {c.frame}: right cell {c.right_cell}, left cell {c.left_cell}"
+                              f"{' (replaced)' if replaced else ''}; {len(s.corrections)} corrected frames")
+        return {'FINISHED'}
+
+
+class SASL_OT_remove_correction(bpy.types.Operator):
+    """Remove the selected corrected frame"""
+    bl_idname = "sasl.remove_correction"
+    bl_label = "Remove correction"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    def execute(self, context):
+        try:
+            signer.remove(context.scene.sasl, context.scene.sasl.corrections_index)
+        except signer.CalibrationError as e:
+            self.report({'ERROR'}, str(e))
+            return {'CANCELLED'}
+        return {'FINISHED'}
+
+
+class SignerInputs:
+    """What building a signer model needs, checked up front."""
+
+    def __init__(self, operator, context):
+        s = context.scene.sasl
+        bridge.native()
+        self.scene = context.scene.name
+        self.video = resolve_path(s.video, "video")
+        if not self.video or not os.path.isfile(self.video):
+            raise bridge.NativeError(f"video '{self.video}' not found" if self.video else "no video chosen")
+        self.base = resolve_model(context, s)
+        bridge.load_model(self.base)
+        self.corrections = signer.corrections_of(s)
+        self.out = signer.model_path(self.video)
+        if os.path.abspath(self.out) == os.path.abspath(self.base):
+            raise signer.CalibrationError("the signer model would replace its own base model: rename the .blend "
+                                          "or choose the base model again")
+        self.backend = resolve_backend(operator, s)
+
+    def build(self, progress=None):
+        return signer.build(self.base, self.video, self.corrections, self.out, self.backend, progress)
+
+
+def finish_signer(context, inputs, outcome):
+    """The signer model is written: make it the scene's model. (return set, level, message)"""
+    path, used, skipped = outcome
+    s = bpy.data.scenes[inputs.scene].sasl
+    s.model = bpy.path.relpath(path) if bpy.data.filepath else path
+    message = f"signer model {os.path.basename(path)} from {used} corrected frames"
+    if skipped:
+        return {'FINISHED'}, 'WARNING', message + f"; frames {', '.join(map(str, skipped))} left out (not processed)"
+    return {'FINISHED'}, 'INFO', message
+
+
+class SASL_OT_train_signer(bpy.types.Operator):
+    """Build a model for this signer from the corrected frames (saved beside the .blend) and animate again with it"""
+    bl_idname = "sasl.train_signer"
+    bl_label = "Train signer model"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    _job = None
+    _timer = None
+
+    def execute(self, context):
+        try:
+            inputs = SignerInputs(self, context)
+            outcome = inputs.build()
+        except (bridge.NativeError, signer.CalibrationError, animate.AnimateError) as e:
+            self.report({'ERROR'}, str(e))
+            return {'CANCELLED'}
+        ret, level, message = finish_signer(context, inputs, outcome)
+        self.report({level}, message)
+        bpy.ops.sasl.animate()
+        return ret
+
+    def invoke(self, context, event):
+        if context.window is None:
+            return self.execute(context)
+        try:
+            inputs = SignerInputs(self, context)
+        except (bridge.NativeError, signer.CalibrationError, animate.AnimateError) as e:
+            self.report({'ERROR'}, str(e))
+            return {'CANCELLED'}
+        self._job = SignerJob(inputs, inputs.build).start()
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(0.1, window=context.window)
+        _set_running(inputs.scene, True)
+        wm.modal_handler_add(self)
+        return {'RUNNING_MODAL'}
+
+    def modal(self, context, event):
+        if event.type == 'ESC':
+            self._job.cancel()
+        if event.type != 'TIMER':
+            return {'PASS_THROUGH'} if not self._job.cancelled else {'RUNNING_MODAL'}
+        scene = bpy.data.scenes.get(self._job.inputs.scene)
+        if scene is not None and self._job.total > 0:
+            scene.sasl.progress = 100.0 * self._job.fraction()
+        for area in context.screen.areas if context.screen else []:
+            if area.type == 'VIEW_3D':
+                area.tag_redraw()
+        if self._job.running():
+            return {'RUNNING_MODAL'}
+        self._cleanup(context)
+        job = self._job
+        if isinstance(job.error, bridge.Cancelled):
+            self.report({'WARNING'}, CANCELLED_MESSAGE)
+            return {'CANCELLED'}
+        if job.error is not None:
+            self.report({'ERROR'}, str(job.error))
+            return {'CANCELLED'}
+        ret, level, message = finish_signer(context, job.inputs, job.result)
+        self.report({level}, message)
+        bpy.ops.sasl.animate('INVOKE_DEFAULT')
+        return ret
+
+    def cancel(self, context):
+        self._job.cancel()
+        self._cleanup(context)
+
+    def _cleanup(self, context):
+        if self._timer is not None:
+            context.window_manager.event_timer_remove(self._timer)
+            self._timer = None
+        _set_running(self._job.inputs.scene, False)
+
+
 def run_preview(context, operator=None):
     s = context.scene.sasl
     video = resolve_path(s.video, "video")
@@ -376,7 +534,8 @@ class SASL_OT_reset_params(bpy.types.Operator):
 _HANDLERS = (("frame_change_post", _on_frame_change), ("load_post", _on_load_post), ("undo_post", _on_undo_redo),
              ("redo_post", _on_undo_redo))
 
-classes = (SASL_OT_animate, SASL_OT_clear_animation, SASL_OT_next_doubtful, SASL_OT_preview, SASL_OT_add_avatar,
+classes = (SASL_OT_animate, SASL_OT_clear_animation, SASL_OT_next_doubtful, SASL_OT_next_correction,
+           SASL_OT_accept_frame, SASL_OT_remove_correction, SASL_OT_train_signer, SASL_OT_preview, SASL_OT_add_avatar,
            SASL_OT_load_model_params, SASL_OT_reset_params)
 
 

@@ -97,6 +97,31 @@ class SASL_PT_confidence(SidebarPanel, bpy.types.Panel):
         row.operator("sasl.next_doubtful", text="Next", icon='TRIA_RIGHT').previous = False
 
 
+class SASL_UL_corrections(bpy.types.UIList):
+    def draw_item(self, context, layout, data, item, icon, active_data, active_property, index=0, flt_flag=0):
+        layout.label(text=f"Frame {item.frame}: R {item.right_cell}, L {item.left_cell}", icon='KEYFRAME')
+
+
+class SASL_PT_calibrate(SidebarPanel, bpy.types.Panel):
+    """Corrected frames of this signer, and the signer model built from them."""
+    bl_parent_id = "SASL_PT_main"
+    bl_label = "Calibrate"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    def draw(self, context):
+        s = context.scene.sasl
+        col = self.layout.column()
+        col.operator("sasl.next_correction", icon='VIEWZOOM')
+        col.label(text="Move the wrist targets onto the hands")
+        col.operator("sasl.accept_frame", icon='CHECKMARK')
+        row = col.row()
+        row.template_list("SASL_UL_corrections", "", s, "corrections", s, "corrections_index", rows=3)
+        row.operator("sasl.remove_correction", text="", icon='X')
+        sub = col.column()
+        sub.enabled = len(s.corrections) > 0 and not s.running
+        sub.operator("sasl.train_signer", text=f"Train signer model ({len(s.corrections)})", icon='MOD_SMOOTH')
+
+
 class SASL_PT_preview(SidebarPanel, bpy.types.Panel):
     bl_parent_id = "SASL_PT_main"
     bl_label = "Preview"
@@ -163,7 +188,7 @@ class SASL_PT_params(SidebarPanel, bpy.types.Panel):
         self.layout.label(text=f"Starting from preset: {context.scene.sasl.preset}")
 
 
-classes = [SASL_PT_main, SASL_PT_rig, SASL_PT_confidence, SASL_PT_preview, SASL_PT_decoder, SASL_PT_params] + [_group_panel(g, l) for g, l in GROUPS]
+classes = [SASL_PT_main, SASL_PT_rig, SASL_PT_confidence, SASL_UL_corrections, SASL_PT_calibrate, SASL_PT_preview, SASL_PT_decoder, SASL_PT_params] + [_group_panel(g, l) for g, l in GROUPS]
 
 
 def register():

@@ -2,7 +2,7 @@
 (built from the native module's parameter tables, so a parameter added in C++ appears here by
 itself), and the result."""
 import bpy
-from bpy.props import (BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty, IntProperty,
+from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty, FloatVectorProperty, IntProperty,
                        PointerProperty, StringProperty)
 
 from . import bridge
@@ -113,6 +113,15 @@ def _remark_doubtful(settings, context):
     settings.result.doubtful = confidence.remark_scene(settings.id_data)
 
 
+class SASL_PG_correction(bpy.types.PropertyGroup):
+    """One corrected frame: where the user put the wrist targets, and the cells that makes."""
+    frame: IntProperty(name="Frame", description="Blender frame (frame 1 shows video frame 0)")
+    right_cell: IntProperty(name="Right cell", min=0, max=168)
+    left_cell: IntProperty(name="Left cell", min=0, max=168)
+    right: FloatVectorProperty(name="Right wrist", subtype='TRANSLATION', size=3)
+    left: FloatVectorProperty(name="Left wrist", subtype='TRANSLATION', size=3)
+
+
 class SASL_PG_result(bpy.types.PropertyGroup):
     video: StringProperty(name="Video")
     frames: IntProperty(name="Frames")
@@ -171,6 +180,9 @@ class SASL_PG_settings(bpy.types.PropertyGroup):
                                                "is below this on a frame marks the frame on the timeline")
     running: BoolProperty(name="Running", default=False)
     result: PointerProperty(type=SASL_PG_result)
+    corrections: CollectionProperty(type=SASL_PG_correction, name="Corrected frames",
+                                    description="Frames whose wrist positions were set by hand, for the signer model")
+    corrections_index: IntProperty(name="Corrected frame", default=0, min=0)
 
 
 def param_values(params, table=None):
@@ -208,6 +220,7 @@ def register():
     bpy.utils.register_class(SASL_PG_decoder)
     SASL_PG_settings.__annotations__["decoder"] = PointerProperty(type=SASL_PG_decoder)
     bpy.utils.register_class(SASL_PG_result)
+    bpy.utils.register_class(SASL_PG_correction)
     bpy.utils.register_class(SASL_PG_settings)
     bpy.types.Scene.sasl = PointerProperty(type=SASL_PG_settings)
 
@@ -215,6 +228,7 @@ def register():
 def unregister():
     del bpy.types.Scene.sasl
     bpy.utils.unregister_class(SASL_PG_settings)
+    bpy.utils.unregister_class(SASL_PG_correction)
     bpy.utils.unregister_class(SASL_PG_result)
     bpy.utils.unregister_class(SASL_PG_decoder)
     bpy.utils.unregister_class(SASL_PG_params)

@@ -56,3 +56,19 @@ class AnalysisJob:
 
     def fraction(self):
         return self.done / self.total if self.total > 0 else 0.0
+
+
+class SignerJob(AnalysisJob):
+    """Building a signer model (core/signer.build) on a worker thread, with the same progress, cancel
+    and hand-over of the result or error as an analysis."""
+
+    def __init__(self, inputs, build, on_progress=None):
+        super().__init__(inputs, on_progress)
+        self._build = build
+        self._thread.name = "sasl-signer-model"
+
+    def _work(self):
+        try:
+            self.result = self._build(progress=self._progress)
+        except BaseException as e:  # handed to the main thread, reported there
+            self.error = e

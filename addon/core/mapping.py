@@ -53,3 +53,17 @@ def cell_to_world(cell, frame, side=None):
         if n > limit:
             p = [sx + d[0] * limit / n, sy + d[1] * limit / n, sz + d[2] * limit / n]
     return tuple(p)
+
+
+def world_to_cell(point, frame):
+    """The cell under a world point, seen straight on the grid plane (its y is ignored), or None
+    outside the grid: the inverse of cell_to_world without reach clamping."""
+    s = frame.face_width / 2
+    x, _, z = frame.face_centre
+    right = (point[0] - x) / s
+    down = (z - point[2]) / s
+    col = int((right + ORIGIN_LEFT) // 1)
+    row = int((down + ORIGIN_UP) // 1)
+    if not (0 <= col < COLS and 0 <= row < ROWS):
+        return None
+    return row * COLS + col + 1

@@ -235,3 +235,13 @@ def test_headless_with_a_decoder(tmp_path):
         assert r.returncode == 1 and r.stderr.strip().splitlines()[-1].startswith("headless: ") and message in r.stderr, \
             log[-3000:]
         assert not (tmp_path / "bad" / (good.stem + ".csv")).exists()
+
+
+def test_calibrate_to_one_signer_end_to_end(tmp_path):
+    """Analyse, next frame to correct, targets onto the labelled hands, accept, undo, save and reopen,
+    train the signer model, keys on its cells (tests/blender/test_calibrate.py)."""
+    if not (ROOT / "avatar" / "build_avatar.py").exists():
+        pytest.skip("avatar/build_avatar.py not written yet")
+    demo = ROOT / "examples" / "demo_signer.mp4"
+    out = run_blender(SCRIPTS / "test_calibrate.py", demo, demo.with_suffix(".csv"), tmp_path)
+    assert "CALIBRATE OK" in out
