@@ -190,7 +190,17 @@ def model_header_params(path):
                     break
     except (OSError, UnicodeDecodeError, EOFError) as e:
         raise NativeError(f"model '{path}' cannot be read: {e}") from None
-    return params
+    # A parameter the file does not name keeps its preset's default, as the native loader reads it.
+    try:
+        m = native()
+    except NativeError:  # no module: the header alone
+        return params
+    try:
+        full = dict(m.preset_params(params.get("preset", "default")))
+    except m.Error:  # an unknown preset: the native loader will say so
+        return params
+    full.update(params)
+    return full
 
 
 def _with_cascade(params):

@@ -279,7 +279,7 @@ class SASL_OT_next_correction(bpy.types.Operator):
 
 
 class SASL_OT_accept_frame(bpy.types.Operator):
-    """Store this frame's wrist positions (the wrist targets as they stand now) as a correction"""
+    """Store this frame's wrist positions as a correction: first move IK_wrist.R and IK_wrist.L onto the signer's hands over the video"""
     bl_idname = "sasl.accept_frame"
     bl_label = "Accept frame"
     bl_options = {'REGISTER', 'UNDO'}

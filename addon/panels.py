@@ -99,7 +99,10 @@ class SASL_PT_confidence(SidebarPanel, bpy.types.Panel):
 
 class SASL_UL_corrections(bpy.types.UIList):
     def draw_item(self, context, layout, data, item, icon, active_data, active_property, index=0, flt_flag=0):
-        layout.label(text=f"Frame {item.frame}: R {item.right_cell}, L {item.left_cell}", icon='KEYFRAME')
+        row = layout.row(align=True)
+        row.label(text=str(item.frame), icon='KEYFRAME')
+        row.label(text=f"R {item.right_cell}")
+        row.label(text=f"L {item.left_cell}")
 
 
 class SASL_PT_calibrate(SidebarPanel, bpy.types.Panel):
@@ -112,7 +115,7 @@ class SASL_PT_calibrate(SidebarPanel, bpy.types.Panel):
         s = context.scene.sasl
         col = self.layout.column()
         col.operator("sasl.next_correction", icon='VIEWZOOM')
-        col.label(text="Move the wrist targets onto the hands")
+        col.label(text="Targets onto the hands")
         col.operator("sasl.accept_frame", icon='CHECKMARK')
         row = col.row()
         row.template_list("SASL_UL_corrections", "", s, "corrections", s, "corrections_index", rows=3)

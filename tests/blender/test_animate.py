@@ -158,8 +158,8 @@ check(bpy.ops.sasl.next_doubtful() == {'FINISHED'} and scene.frame_current == do
       f"next doubtful frame went to {scene.frame_current}, want {doubtful_frames(0.9)[0]}")
 check(bpy.ops.sasl.next_doubtful(previous=True) == {'FINISHED'} and scene.frame_current == doubtful_frames(0.9)[-1],
       f"previous doubtful frame (wrapping) went to {scene.frame_current}, want {doubtful_frames(0.9)[-1]}")
-s.doubt_threshold = 0.5
-print(f"confidence: curves on both targets, {len(want)} doubtful frames marked of {n} at 0.5")
+s.doubt_threshold = 0.3
+print(f"confidence: curves on both targets, {len(want)} doubtful frames marked of {n} at 0.3")
 
 # Clear animation removes the keys, the confidence curves, the add-on's markers and the result box.
 check(bpy.ops.sasl.clear_animation() == {'FINISHED'}, "clear_animation failed")

@@ -1,0 +1,28 @@
+#!/usr/bin/env bash
+# Screenshots of the add-on in a real Blender window at the default layout (1920x1080, default
+# sidebar width), under a virtual display: docs/images/calibrate_panel.png and
+# docs/images/confidence_graph.png (tools/screenshots.py says what each shows). Needs xvfb, xdotool
+# and imagemagick (apt-get install xvfb xdotool imagemagick), a built module (build/python) and
+# Blender. About 30 s.
+#
+#   tools/make_screenshots.sh [OUT_DIR]      (default docs/images)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+out=${1:-docs/images}
+for tool in Xvfb xdotool convert blender; do
+  command -v "$tool" > /dev/null || { echo "make_screenshots: $tool not found (apt-get install xvfb xdotool imagemagick blender)" >&2; exit 1; }
+done
+display=:$((90 + RANDOM % 9))
+Xvfb "$display" -screen 0 1920x1080x24 -nolisten tcp > /dev/null 2>&1 &
+xvfb=$!
+trap 'kill $xvfb 2> /dev/null || true' EXIT
+sleep 2
+tmp=$(mktemp -d)
+DISPLAY=$display PYTHONPATH=build/python timeout 300 blender --factory-startup -P tools/screenshots.py -- "$tmp" \
+  > "$tmp/blender.log" 2>&1 || { tail -20 "$tmp/blender.log" >&2; exit 1; }
+mkdir -p "$out"
+for f in "$tmp"/*.png; do
+  convert "$f" -colors 256 "PNG8:$out/$(basename "$f")"   # UI pictures: a palette keeps them sharp and small
+  echo "make_screenshots: wrote $out/$(basename "$f")"
+done
+rm -rf "$tmp"

@@ -1,0 +1,117 @@
+"""Screenshots of the add-on in a real Blender window (run under a display, e.g. Xvfb; see
+tools/make_screenshots.sh): the default layout and sidebar width, the add-on loaded from the source
+tree, the bundled avatar analysing the bundled demo clip.
+
+    blender --factory-startup -P tools/screenshots.py -- OUT_DIR
+
+Writes OUT_DIR/calibrate_panel.png (3D viewport with the SASL sidebar: the Confidence and Calibrate
+panels open, two corrected frames listed, the doubtful-frame markers on the timeline) and
+OUT_DIR/confidence_graph.png (the Graph Editor showing the right wrist target's sasl_confidence
+curve). Panels that start closed are opened as a click on their header would."""
+import os
+import shutil
+import sys
+import tempfile
+
+import bpy
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+OUT = os.path.abspath(sys.argv[sys.argv.index("--") + 1] if "--" in sys.argv else "docs/images")
+VIDEO = os.path.join(ROOT, "examples", "demo_signer.mp4")
+OPEN = ("SASL_PT_confidence", "SASL_PT_calibrate")
+
+bpy.context.preferences.view.show_splash = False
+sys.path.insert(0, ROOT)
+import addon  # noqa: E402
+
+addon.register()
+panels = sys.modules["addon.panels"]
+for name in OPEN:  # as after a click on the header: the same panel, open
+    cls = getattr(panels, name)
+    bpy.utils.unregister_class(cls)
+    cls.bl_options = set()
+    bpy.utils.register_class(cls)
+
+
+def setup():
+    scene = bpy.context.scene
+    s = scene.sasl
+    assert bpy.ops.sasl.add_avatar() == {'FINISHED'}
+    # A saved file beside a copy of the clip: the panel shows the path as a user's would be, "//clip".
+    folder = tempfile.mkdtemp(prefix="sasl_screenshots_")
+    shutil.copy(VIDEO, folder)
+    bpy.ops.wm.save_as_mainfile(filepath=os.path.join(folder, "signer.blend"))
+    s = bpy.context.scene.sasl
+    s.video = "//" + os.path.basename(VIDEO)
+    assert bpy.ops.sasl.animate() == {'FINISHED'}
+    for _ in range(2):  # two frames accepted as the targets stand
+        bpy.ops.sasl.next_correction()
+        bpy.ops.sasl.accept_frame()
+    bpy.ops.sasl.next_doubtful()
+    for obj in bpy.context.view_layer.objects:
+        obj.select_set(obj.name in ("SASL_Avatar", "SASL_Avatar_Body"))
+    for area in bpy.context.screen.areas:
+        region = next(r for r in area.regions if r.type == 'WINDOW')
+        if area.type == 'VIEW_3D':
+            area.spaces[0].show_region_ui = True
+            with bpy.context.temp_override(area=area, region=region):
+                bpy.ops.view3d.view_selected()
+        if area.type == 'DOPESHEET_EDITOR':  # the timeline: the video's frames
+            with bpy.context.temp_override(area=area, region=region):
+                bpy.ops.action.view_all()
+
+
+def shot(name):
+    path = os.path.join(OUT, name)
+    win = bpy.context.window_manager.windows[0]
+    with bpy.context.temp_override(window=win, area=win.screen.areas[0]):
+        bpy.ops.screen.screenshot(filepath=path)
+    print(f"screenshots: wrote {path}")
+
+
+def sidebar_tab():
+    """The sidebar opens on its Item tab: click the SASL tab, as a person would."""
+    area = next(a for a in bpy.context.screen.areas if a.type == 'VIEW_3D')
+    ui = next(r for r in area.regions if r.type == 'UI')
+    win = bpy.context.window_manager.windows[0]
+    # The tabs run down the region's right edge (Item, Tool, View, SASL), the fourth 160 px below its top at the
+    # default scale.
+    x = ui.x + ui.width - 14
+    y = win.height - (ui.y + ui.height) + 160
+    os.system(f"xdotool mousemove {x} {y} click 1")
+
+
+def graph_editor():
+    s = bpy.context.scene.sasl
+    for obj in bpy.context.view_layer.objects:
+        obj.select_set(obj == s.target_right)
+    bpy.context.view_layer.objects.active = s.target_right
+    area = next(a for a in bpy.context.screen.areas if a.type == 'VIEW_3D')
+    area.type = 'GRAPH_EDITOR'
+    curves = s.target_right.animation_data.action.fcurves
+    for fc in curves:
+        fc.hide = fc.data_path != '["sasl_confidence"]'
+        fc.select = not fc.hide
+    region = next(r for r in area.regions if r.type == 'WINDOW')
+    with bpy.context.temp_override(area=area, region=region):
+        bpy.ops.graph.view_all()
+
+
+steps = [sidebar_tab, lambda: shot("calibrate_panel.png"), graph_editor, lambda: shot("confidence_graph.png"),
+         lambda: bpy.ops.wm.quit_blender()]
+
+
+def run_steps():
+    if not steps:
+        return None
+    steps.pop(0)()
+    return 2.0
+
+
+def start():
+    setup()
+    bpy.app.timers.register(run_steps, first_interval=3.0)
+
+
+os.makedirs(OUT, exist_ok=True)
+bpy.app.timers.register(start, first_interval=1.0)
