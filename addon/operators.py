@@ -99,8 +99,10 @@ CANCELLED_MESSAGE = "cancelled: the scene is unchanged"
 
 
 def finish_job(context, job):
-    """What the modal operator does once its job's thread has ended: (return set, level, message)."""
-    if isinstance(job.error, bridge.Cancelled):
+    """What the modal operator does once its job's thread has ended: (return set, level, message).
+    Esc counts even where the work had already passed its last progress check (loading the model,
+    classifying the last frames): a cancelled job keys nothing."""
+    if job.cancelled or isinstance(job.error, bridge.Cancelled):
         return {'CANCELLED'}, 'WARNING', CANCELLED_MESSAGE
     if job.error is not None:
         return {'CANCELLED'}, 'ERROR', str(job.error)
@@ -396,7 +398,7 @@ class SASL_OT_train_signer(bpy.types.Operator):
             return {'RUNNING_MODAL'}
         self._cleanup(context)
         job = self._job
-        if isinstance(job.error, bridge.Cancelled):
+        if job.cancelled or isinstance(job.error, bridge.Cancelled):
             self.report({'WARNING'}, CANCELLED_MESSAGE)
             return {'CANCELLED'}
         if job.error is not None:

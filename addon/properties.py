@@ -86,6 +86,21 @@ def _decoder_annotations():
         return {}, []
 
 
+# Names and tooltips of the native tables' enum values, as Blender's own menus give them.
+ENUM_ITEMS = {
+    "none": ("None", "Each frame's own SVM cell (the thesis's method)"),
+    "viterbi": ("Viterbi", "The most likely path of cells through the video under a motion prior"),
+    "posterior": ("Posterior", "Each frame's most likely cell given the whole video under the motion prior"),
+    "smooth": ("Smooth", "A majority filter over neighbouring processed frames (keeps holds)"),
+    "diff": ("Frame differencing", "Pixels that changed against the frame diff_span back (mod)"),
+    "mog2": ("Gaussian mixture", "OpenCV's MOG2 background model (orig)"),
+}
+
+
+def _enum_items(choices):
+    return [(c, *ENUM_ITEMS.get(c, (c.capitalize(), c))) for c in choices.split(",")]
+
+
 def _table_annotations(table, defaults, update):
     ann = {}
     for p in table:
@@ -101,7 +116,7 @@ def _table_annotations(table, defaults, update):
         elif kind == "float":
             ann[name] = FloatProperty(default=float(value), min=p["min"], max=min(p["max"], 1e9), precision=4, **common)
         elif kind == "enum":
-            items = [(c, c, c) for c in p["choices"].split(",")]
+            items = _enum_items(p["choices"])
             ann[name] = EnumProperty(items=items, default=value, **common)
         else:
             ann[name] = StringProperty(default=value, subtype='FILE_PATH', **common)

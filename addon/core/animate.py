@@ -70,6 +70,19 @@ def show_video(scene, video, camera):
     cam.show_background_images = True
 
 
+BACKDROP = "SASL_Backdrop"  # the bundled avatar's grey wall, for renders
+
+
+def show_backdrop(scene, shown):
+    """The avatar's opaque backdrop stands between the camera and the video shown as the camera's
+    background: hidden in the viewport while the video is shown there (renders keep it)."""
+    wall = scene.objects.get(BACKDROP)
+    if wall is not None and scene.view_layers:
+        for layer in scene.view_layers:
+            if wall.name in layer.objects:
+                wall.hide_set(not shown, view_layer=layer)
+
+
 def apply_result(context, settings, result, video):
     """Writes the keys of one analysis result. Replaces earlier keys on both targets."""
     scene = context.scene
@@ -87,6 +100,7 @@ def apply_result(context, settings, result, video):
     set_scene_timing(scene, result["fps"], result["frame_count"])
     if settings.show_video:
         show_video(scene, video, scene.camera)
+    show_backdrop(scene, not settings.show_video)
     summary = settings.result
     summary.frames = result["frame_count"]
     summary.processed = len(processed)

@@ -155,6 +155,15 @@ def scene_mode(video, tmp):
     expect_same("cancel half way (modal)", before, full_state(addon, scene))
     check(right.animation_data is None and left.animation_data is None, "cancel created animation data")
     before = full_state(addon, scene)
+    # Esc after the job's last progress check (it was loading the model, or classifying the last
+    # frames): the finished result is dropped, nothing is keyed.
+    late = JOB.AnalysisJob(OPS.Inputs(None, bpy.context)).start()
+    check(late.wait(300) and late.result is not None and late.error is None, "the late-cancel job did not finish")
+    late.cancel()
+    ret, level, message = OPS.finish_job(bpy.context, late)
+    check(ret == {'CANCELLED'} and level == 'WARNING' and message == OPS.CANCELLED_MESSAGE,
+          f"Esc after the last frame: {ret} {level} {message!r}")
+    expect_same("cancel after the last frame (modal)", before, full_state(addon, scene))
     check(bpy.ops.sasl.animate(cancel_after=5) == {'CANCELLED'}, "exec cancel did not cancel")
     expect_same("cancel half way (exec), every data-block counted", before, full_state(addon, scene))
     print("case cancel half way: scene unchanged, data-blocks "
