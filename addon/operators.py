@@ -98,6 +98,15 @@ def apply_analysis(context, inputs, result):
 CANCELLED_MESSAGE = "cancelled: the scene is unchanged"
 
 
+def progress_text(job, what):
+    """The progress bar's words: what the job is doing from its first moment on."""
+    if job.cancelled:
+        return "Cancelling"
+    if job.total <= 0:
+        return "Loading the model"  # the model loads (seconds) before the first frame
+    return f"{what}: frame {job.done} of {job.total}"
+
+
 def finish_job(context, job):
     """What the modal operator does once its job's thread has ended: (return set, level, message).
     Esc counts even where the work had already passed its last progress check (loading the model,
@@ -199,9 +208,11 @@ class SASL_OT_animate(bpy.types.Operator):
         if event.type != 'TIMER':
             return {'PASS_THROUGH'} if not self._job.cancelled else {'RUNNING_MODAL'}
         scene = bpy.data.scenes.get(self._job.inputs.scene)
-        if scene is not None and self._job.total > 0:
-            scene.sasl.progress = 100.0 * self._job.fraction()
-            context.window_manager.progress_update(scene.sasl.progress)
+        if scene is not None:
+            scene.sasl.progress_text = progress_text(self._job, "Analysing")
+            if self._job.total > 0:
+                scene.sasl.progress = 100.0 * self._job.fraction()
+                context.window_manager.progress_update(scene.sasl.progress)
         for area in context.screen.areas if context.screen else []:
             if area.type == 'VIEW_3D':
                 area.tag_redraw()
@@ -222,6 +233,9 @@ class SASL_OT_animate(bpy.types.Operator):
             self._timer = None
         wm.progress_end()
         _set_running(self._job.inputs.scene, False)
+        scene = bpy.data.scenes.get(self._job.inputs.scene)
+        if scene is not None:
+            scene.sasl.progress, scene.sasl.progress_text = 0.0, ""
 
 
 class SASL_OT_clear_animation(bpy.types.Operator):
@@ -389,8 +403,10 @@ class SASL_OT_train_signer(bpy.types.Operator):
         if event.type != 'TIMER':
             return {'PASS_THROUGH'} if not self._job.cancelled else {'RUNNING_MODAL'}
         scene = bpy.data.scenes.get(self._job.inputs.scene)
-        if scene is not None and self._job.total > 0:
-            scene.sasl.progress = 100.0 * self._job.fraction()
+        if scene is not None:
+            scene.sasl.progress_text = progress_text(self._job, "Signer model")
+            if self._job.total > 0:
+                scene.sasl.progress = 100.0 * self._job.fraction()
         for area in context.screen.areas if context.screen else []:
             if area.type == 'VIEW_3D':
                 area.tag_redraw()

@@ -41,7 +41,8 @@ class SASL_PT_main(SidebarPanel, bpy.types.Panel):
             col.label(text=f"Using the preferences' default: {backend.upper()}", icon='PREFERENCES')
         col.separator()
         if s.running:
-            col.prop(s, "progress", text="Analysing (Esc cancels)", slider=True)
+            col.prop(s, "progress", text=s.progress_text or "Analysing", slider=True)
+            col.label(text="Esc cancels", icon='CANCEL')
         else:
             col.operator("sasl.animate", icon='PLAY')
         col.operator("sasl.clear_animation", icon='X')

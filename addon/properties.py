@@ -190,6 +190,7 @@ class SASL_PG_settings(bpy.types.PropertyGroup):
                                description="Refresh the stage images when a parameter or the frame changes")
     preview_stage: IntProperty(name="Stage", default=0, min=0, max=5)
     progress: FloatProperty(name="Progress", subtype='PERCENTAGE', min=0, max=100)
+    progress_text: StringProperty(name="Progress text", description="What the running analysis is doing")
     doubt_threshold: FloatProperty(name="Doubtful below", default=0.3, min=0.0, max=1.0, update=_remark_doubtful,
                                    description="A wrist whose confidence (the classifier's probability of its cell) "
                                                "is below this on a frame marks the frame on the timeline")
