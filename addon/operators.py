@@ -526,11 +526,13 @@ class SASL_OT_load_model_params(bpy.types.Operator):
     def execute(self, context):
         s = context.scene.sasl
         try:
-            values = bridge.model_params(resolve_model(context, s))
+            model = resolve_model(context, s)
+            values = bridge.model_params(model)
         except bridge.NativeError as e:
             self.report({'ERROR'}, str(e))
             return {'CANCELLED'}
         set_param_values(s.params, values)
+        s.params_from = os.path.basename(model)
         return {'FINISHED'}
 
 
@@ -546,6 +548,7 @@ class SASL_OT_reset_params(bpy.types.Operator):
         except bridge.NativeError as e:
             self.report({'ERROR'}, str(e))
             return {'CANCELLED'}
+        s.params_from = f"preset {s.preset}"
         return {'FINISHED'}
 
 

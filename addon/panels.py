@@ -189,7 +189,7 @@ class SASL_PT_params(SidebarPanel, bpy.types.Panel):
     bl_options = {'DEFAULT_CLOSED'}
 
     def draw(self, context):
-        self.layout.label(text=f"Starting from preset: {context.scene.sasl.preset}")
+        self.layout.label(text=f"From {context.scene.sasl.params_from}", icon='INFO')
 
 
 classes = [SASL_PT_main, SASL_PT_rig, SASL_PT_confidence, SASL_UL_corrections, SASL_PT_calibrate, SASL_PT_preview, SASL_PT_decoder, SASL_PT_params] + [_group_panel(g, l) for g, l in GROUPS]

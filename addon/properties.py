@@ -1,6 +1,8 @@
 """Scene properties: the panel's inputs, every extraction parameter and the temporal decoder's
 (built from the native module's parameter tables, so a parameter added in C++ appears here by
 itself), and the result."""
+import os
+
 import bpy
 from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty, FloatVectorProperty, IntProperty,
                        PointerProperty, StringProperty)
@@ -43,6 +45,7 @@ def _load_preset(self, context):
     except bridge.NativeError:
         return
     set_param_values(self.params, values)
+    self.params_from = f"preset {self.preset}"
     _schedule_preview(self, context)
 
 
@@ -56,10 +59,12 @@ def _load_model_params(self, context):
     to the analysis to report."""
     from .operators import resolve_model  # operators imports this module
     try:
-        values = bridge.model_header_params(resolve_model(context, self))
+        path = resolve_model(context, self)
+        values = bridge.model_header_params(path)
     except bridge.NativeError:
         return
     set_param_values(self.params, values)
+    self.params_from = os.path.basename(path)
     _schedule_preview(self, context)
 
 
@@ -190,6 +195,9 @@ class SASL_PG_settings(bpy.types.PropertyGroup):
                                description="Refresh the stage images when a parameter or the frame changes")
     preview_stage: IntProperty(name="Stage", default=0, min=0, max=5)
     progress: FloatProperty(name="Progress", subtype='PERCENTAGE', min=0, max=100)
+    params_from: StringProperty(name="Parameters from", default="default.saslmodel",
+                                description="Where the parameters' values came from: a model (those it was trained "
+                                            "with) or a preset")
     progress_text: StringProperty(name="Progress text", description="What the running analysis is doing")
     doubt_threshold: FloatProperty(name="Doubtful below", default=0.3, min=0.0, max=1.0, update=_remark_doubtful,
                                    description="A wrist whose confidence (the classifier's probability of its cell) "

@@ -74,10 +74,16 @@ import gzip, tempfile  # noqa: E401,E402
 other = os.path.join(tempfile.mkdtemp(), "other.saslmodel")
 with gzip.open(bundled, "rt") as f, open(other, "w") as g:
     g.write(f.read().replace(f"extraction.diff_span={native['diff_span']}\n", "extraction.diff_span=3\n", 1))
+check(s.params_from == "default.saslmodel", f"the panel says its values are from {s.params_from!r}")
 s.model = other
 check(s.params.diff_span == 3, f"choosing a model did not load its parameters: diff_span {s.params.diff_span}")
+check(s.params_from == "other.saslmodel", f"after choosing a model the panel says {s.params_from!r}")
+s.preset = "mod"
+check(s.params_from == "preset mod" and s.params.diff_span == 1, f"after a preset: {s.params_from!r}")
+s.preset = "default"
 s.model = ""
 check(s.params.diff_span == int(native["diff_span"]), f"back to the bundled model: diff_span {s.params.diff_span}")
+check(s.params_from == "default.saslmodel", f"back to the bundled model the panel says {s.params_from!r}")
 print(f"model parameters: bundled diff_span {native['diff_span']}, another model's loaded on choosing it")
 print(f"registered: {len(classes)} classes, handlers {handler_names()}")
 
