@@ -441,8 +441,10 @@ def run_preview(context, operator=None):
     video = resolve_path(s.video, "video")
     model = resolve_model(context, s)
     frame = max(0, context.scene.frame_current - context.scene.frame_start)
-    stages = bridge.stage_images(video, frame, param_values(s.params), s.preset, model if os.path.isfile(model) else "",
+    params = param_values(s.params)
+    stages = bridge.stage_images(video, frame, params, s.preset, model if os.path.isfile(model) else "",
                                  resolve_backend(operator, s))
+    s.preview_note = preview.explain(stages, params, frame)
     return preview.show_stages(stages), stages
 
 

@@ -1,4 +1,6 @@
 """The sidebar panel (3D viewport > N panel > SASL)."""
+import textwrap
+
 import bpy
 
 from . import bridge, properties
@@ -141,6 +143,10 @@ class SASL_PT_preview(SidebarPanel, bpy.types.Panel):
         if not images:
             col.label(text="Stage images of the current frame appear here")
             return
+        if s.preview_note:
+            box = col.box()
+            for line in textwrap.wrap(s.preview_note, 30):
+                box.label(text=line)
         col.prop(s, "preview_stage", text="Stage")
         img = images[min(s.preview_stage, len(images) - 1)]
         col.label(text=img.name[len(preview.PREFIX):])

@@ -194,6 +194,7 @@ class SASL_PG_settings(bpy.types.PropertyGroup):
     live_preview: BoolProperty(name="Live preview", default=False,
                                description="Refresh the stage images when a parameter or the frame changes")
     preview_stage: IntProperty(name="Stage", default=0, min=0, max=5)
+    preview_note: StringProperty(name="Preview note", description="Why the previewed frame was or was not processed")
     progress: FloatProperty(name="Progress", subtype='PERCENTAGE', min=0, max=100)
     params_from: StringProperty(name="Parameters from", default="default.saslmodel",
                                 description="Where the parameters' values came from: a model (those it was trained "

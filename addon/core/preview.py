@@ -57,6 +57,8 @@ def to_blender_image(name, array):
         img = bpy.data.images.new(name, w, h, alpha=False)
     img.pixels.foreach_set(rgba[::-1].ravel())
     img.update()
+    if img.preview is not None:  # the panel's thumbnail is a cached preview: make it follow
+        img.preview.reload()
     return img
 
 
@@ -76,3 +78,20 @@ def show_stages(stages):
 def remove_images():
     for img in [i for i in bpy.data.images if i.name.startswith(PREFIX)]:
         bpy.data.images.remove(img)
+
+
+def explain(stages, params, frame):
+    """Why the previewed frame was or was not processed, in a sentence the panel keeps showing.
+    params: the panel's parameter values (text); frame: the video frame (0-based)."""
+    if stages["processed"]:
+        return f"Processed: right cell {stages['right_cell']}, left cell {stages['left_cell']}."
+    box = stages.get("face_box") or (0, 0, 0, 0)
+    if box[2] <= 0:
+        return "Not processed: no face found yet (the grid and the skin colour come from the face)."
+    span = int(params.get("diff_span", "1")) if params.get("motion", "diff") == "diff" else 0
+    if span and frame < span:
+        return (f"Not processed here: frame {frame + 1} has no frame {span} back to compare with. The analysis "
+                f"compares it with the frame {span} later instead (lead-in)." if params.get("lead_in") == "true"
+                else f"Not processed: frame {frame + 1} has no frame {span} back to compare with.")
+    return (f"Not processed: {stages['moving_pixels']} moving pixels, too few for the motion gate "
+            f"(min_motion_pixels); the avatar holds the last processed frame's pose.")

@@ -66,6 +66,13 @@ for key, label in (("skin", "2 skin"), ("cleaned", "5 cleaned"), ("features", "6
 sums = {n: float(first[n][:, :, :3].sum()) for n in NAMES}
 check(sums[NAMES[1]] > 0 and sums[NAMES[4]] > 0, f"skin or cleaned image is black: {sums}")
 print("stage image sums:", {n[len(preview.PREFIX):]: round(v) for n, v in sums.items()})
+want_note = "Processed: right cell" if stages["processed"] else "Not processed"
+check(s.preview_note.startswith(want_note), f"the panel's note says {s.preview_note!r}")
+
+# Frame 1 has no earlier frame to compare with: the panel says so, and what the analysis does.
+scene.frame_current = scene.frame_start
+run()
+check("has no frame" in s.preview_note and "lead-in" in s.preview_note, f"frame 1's note: {s.preview_note!r}")
 
 # Another frame gives other images.
 scene.frame_current = scene.frame_start + video_frame - 20
