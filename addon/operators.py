@@ -501,13 +501,20 @@ class SASL_OT_add_avatar(bpy.types.Operator):
     bl_options = {'REGISTER', 'UNDO'}
 
     def execute(self, context):
-        from .avatar_loader import build_avatar
+        from .avatar_loader import build_avatar, place_clear_of_scene
         try:
             info = build_avatar(context.scene)
         except (ValueError, OSError) as e:
             self.report({'ERROR'}, str(e))
             return {'CANCELLED'}
+        shift = place_clear_of_scene(context.scene, info)
         use_avatar(context.scene, info)
+        # Seen through its webcam, as the video saw the signer (the video shows there, behind it).
+        for area in context.screen.areas if context.screen else []:
+            if area.type == 'VIEW_3D':
+                area.spaces[0].region_3d.view_perspective = 'CAMERA'
+        where = f", {shift:.1f} m along X, clear of the scene's objects" if shift else ""
+        self.report({'INFO'}, f"SASL avatar added{where}; the view looks through its camera")
         return {'FINISHED'}
 
 

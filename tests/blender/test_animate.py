@@ -22,6 +22,17 @@ operators = common.sub(addon, "operators")
 scene = bpy.context.scene
 s = scene.sasl
 right, left = common.setup_targets(addon, scene)
+cube = bpy.data.objects.get("Cube")
+if cube is not None and s.armature is not None:  # our avatar in the factory scene: built beside the cube
+    def x_range(objs):
+        xs = [(o.matrix_world @ __import__("mathutils").Vector(c)).x for o in objs for c in o.bound_box]
+        return min(xs), max(xs)
+    mine = [o for o in s.armature.users_collection[0].all_objects if o.type == 'MESH']
+    check(x_range(mine)[0] > x_range([cube])[1], f"the avatar {x_range(mine)} overlaps the cube {x_range([cube])}")
+    head = s.armature.matrix_world @ s.armature.pose.bones["head"].head
+    check(abs(head.x - s.armature["sasl_face_centre"][0]) < 1e-4, "the recorded face centre did not move with the avatar")
+    check(all(a.spaces[0].region_3d.view_perspective == 'CAMERA' for a in bpy.context.screen.areas
+              if a.type == 'VIEW_3D'), "the viewport does not look through the avatar's camera")
 s.video = video
 scene.render.fps, scene.render.fps_base, scene.frame_start, scene.frame_end = 24, 1.0, 7, 250  # not the video's
 
