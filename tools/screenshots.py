@@ -48,14 +48,10 @@ def setup():
         bpy.ops.sasl.next_correction()
         bpy.ops.sasl.accept_frame()
     bpy.ops.sasl.next_doubtful()
-    for obj in bpy.context.view_layer.objects:
-        obj.select_set(obj.name in ("SASL_Avatar", "SASL_Avatar_Body"))
-    for area in bpy.context.screen.areas:
+    for area in bpy.context.screen.areas:  # the 3D view stays as Add SASL avatar leaves it: its camera
         region = next(r for r in area.regions if r.type == 'WINDOW')
         if area.type == 'VIEW_3D':
             area.spaces[0].show_region_ui = True
-            with bpy.context.temp_override(area=area, region=region):
-                bpy.ops.view3d.view_selected()
         if area.type == 'DOPESHEET_EDITOR':  # the timeline: the video's frames
             with bpy.context.temp_override(area=area, region=region):
                 bpy.ops.action.view_all()
