@@ -3,11 +3,14 @@
     blender -b --factory-startup -P addon/headless.py -- animate VIDEO... --out DIR
             [--model M] [--render] [--backend cpu|cuda] [--preset default|mod|orig] [--set NAME=VALUE]...
             [--interpolation BEZIER|LINEAR|CONSTANT] [--summary-dir DIR]
-            [--decoder none|viterbi|posterior|smooth] [--decoder-set NAME=VALUE]...
+            [--decoder none|viterbi|posterior|smooth] [--decoder-set NAME=VALUE]... [--verbose]
 
 Per video: DIR/<stem>.blend (the bundled avatar, keyed), DIR/<stem>.csv (PRED.csv columns) and with
 --render DIR/<stem>.mp4 (input left, avatar right, the video's frame rate). One summary line per
-video; a failing video is reported and the batch goes on; the exit code is 1 if any failed.
+video; a failing video is reported and the batch goes on; the exit code is 1 if any failed. While a
+video is analysed and rendered, a progress line (percent, frames/s, time left) is updated in place on
+a terminal and printed every few seconds otherwise; Blender's own per-frame render output is kept
+out unless --verbose.
 Outputs are written to hidden part files and renamed into place once all of a video's outputs are
 written, so a failed run leaves that video's earlier outputs intact. The .blend files need no
 Python to play back (no drivers, no text blocks): they open with auto-run disabled.
@@ -18,6 +21,7 @@ frames, processed, faces, fps, error, outputs, settings), atomically and after i
 place (tools/slurm_batch.py reads them to skip finished videos and to gather a report).
 """
 import argparse
+import contextlib
 import importlib
 import json
 import os
@@ -61,6 +65,7 @@ def parse(argv):
     a.add_argument("--decoder-set", action="append", default=[], metavar="NAME=VALUE",
                    help="a decoder parameter: prior_sigma, prior_jump, smooth_window")
     a.add_argument("--interpolation", default="BEZIER", choices=["BEZIER", "LINEAR", "CONSTANT"])
+    a.add_argument("--verbose", action="store_true", help="also show Blender's own output while rendering")
     a.add_argument("--summary-dir", default="",
                    help="also write each video's result as DIR/<stem>.json, after its outputs are in place")
     return p.parse_args(argv)
@@ -87,7 +92,72 @@ def save_blend(path):
     bpy.ops.wm.save_as_mainfile(filepath=path, copy=True, check_existing=False)
 
 
-def render_side_by_side(scene, video, out_mp4, fps):
+class Progress:
+    """One line per video and stage: updated in place on a terminal, a line every few seconds
+    otherwise (a log file), and always the last one."""
+
+    def __init__(self, stem, what, write=None):
+        self.stem, self.what = stem, what
+        self.write = write or (lambda text: (sys.stdout.write(text), sys.stdout.flush()))
+        self.tty = sys.stdout.isatty()
+        self.start = time.monotonic()
+        self.last = -1e9
+        self.first = None
+
+    def __call__(self, done, total):
+        now = time.monotonic()
+        final = total > 0 and done >= total
+        if self.first is None:  # the rate counts from the first frame (the model loads before it)
+            self.first = (now, done)
+            self.last = now
+            if not final:
+                return True
+        if not final and now - self.last < (0.2 if self.tty else 3.0):
+            return True
+        self.last = now
+        t0, d0 = self.first
+        rate = (done - d0) / (now - t0) if now > t0 and done > d0 else done / max(now - self.start, 1e-9)
+        left = (total - done) / rate if rate > 0 and total > done else 0.0
+        pct = 100.0 * done / total if total > 0 else 0.0
+        timing = f", {rate:.0f} frames/s, {left:.0f} s left" if now - self.start >= 0.5 else ""
+        line = f"  {self.stem}: {self.what} {pct:3.0f}% ({done}/{total} frames{timing})"
+        self.write(("\r" + line + ("\n" if final else "")) if self.tty else line + "\n")
+        return True
+
+
+@contextlib.contextmanager
+def blender_output_quiet(verbose):
+    """Blender prints two lines per rendered frame (and its GPU back end's notices) straight to the
+    process's stdout and stderr: sent to a temporary file unless verbose. Yields a writer for our
+    own lines (the real stdout), and on an error the captured output's end is shown."""
+    if verbose:
+        yield lambda text: (sys.stdout.write(text), sys.stdout.flush())
+        return
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = os.dup(1), os.dup(2)
+    with tempfile.TemporaryFile() as log:
+        os.dup2(log.fileno(), 1)
+        os.dup2(log.fileno(), 2)
+        ok = False
+        try:
+            yield lambda text: os.write(saved[0], text.encode())
+            ok = True
+        finally:
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os.dup2(saved[0], 1)
+            os.dup2(saved[1], 2)
+            os.close(saved[0])
+            os.close(saved[1])
+            if not ok:
+                log.seek(0)
+                tail = log.read().decode(errors="replace").strip().splitlines()[-5:]
+                if tail:
+                    print("Blender's output before the error:\n  " + "\n  ".join(tail), file=sys.stderr, flush=True)
+
+
+def render_side_by_side(scene, video, out_mp4, fps, stem="", verbose=False):
     ffmpeg = shutil.which("ffmpeg")
     if not ffmpeg:
         raise RuntimeError("--render needs ffmpeg (apt-get install ffmpeg)")
@@ -98,7 +168,18 @@ def render_side_by_side(scene, video, out_mp4, fps):
         r.resolution_x, r.resolution_y, r.resolution_percentage = 640, 480, 100
         r.image_settings.file_format = 'PNG'
         r.filepath = os.path.join(tmp, "f_")
-        bpy.ops.render.render(animation=True, scene=scene.name)
+        with blender_output_quiet(verbose) as write:
+            progress = Progress(stem, "rendering", write)
+            total = scene.frame_end - scene.frame_start + 1
+
+            def rendered(sc, *args):
+                progress(sc.frame_current - sc.frame_start + 1, total)
+
+            bpy.app.handlers.render_post.append(rendered)
+            try:
+                bpy.ops.render.render(animation=True, scene=scene.name)
+            finally:
+                bpy.app.handlers.render_post.remove(rendered)
         cmd = [ffmpeg, "-v", "error", "-y", "-i", video, "-framerate", f"{fps:.6f}", "-start_number", str(scene.frame_start),
                "-i", os.path.join(tmp, "f_%04d.png"), "-filter_complex",
                "[0:v]scale=640:480:force_original_aspect_ratio=decrease,pad=640:480:(ow-iw)/2:(oh-ih)/2,setsar=1[a];"
@@ -215,21 +296,14 @@ def write_outputs(video, stem, args, parts, result=None):
             print(f"{stem}: backend {args.backend} is not available here ({bridge.cuda_missing_reason()}): using CPU",
                   flush=True)
             backend = "cpu"
-        last = [0.0]
-
-        def progress(done, total):
-            now = time.monotonic()
-            if now - last[0] > 2 or done == total:
-                last[0] = now
-                print(f"  {stem}: frame {done}/{total}", flush=True)
-            return True
-
+        progress = Progress(stem, "analysing")
         result = bridge.analyse(s.video, model, properties.param_values(s.params), args.preset or "", backend,
                                 progress=progress, csv_out=parts["csv"], decoder=decoder)
     summary = animate.apply_result(bpy.context, s, result, s.video)
-    save_blend(parts["blend"])
+    with blender_output_quiet(args.verbose):  # Blender names the hidden part file it saves
+        save_blend(parts["blend"])
     if "mp4" in parts:
-        render_side_by_side(scene, s.video, parts["mp4"], result["fps"])
+        render_side_by_side(scene, s.video, parts["mp4"], result["fps"], stem, args.verbose)
     return summary
 
 

@@ -185,7 +185,7 @@ def test_headless_outputs_survive_failed_runs_and_play_without_python(tmp_path, 
     fake.mkdir()
     (fake / "ffmpeg").write_text("#!/bin/sh\necho 'fake ffmpeg: simulated failure' >&2\nexit 1\n")
     (fake / "ffmpeg").chmod(0o755)
-    r, log = headless("animate", same, "--out", out, "--render",
+    r, log = headless("animate", same, "--out", out, "--render", "--verbose",  # --verbose: Blender's "Saved" lines
                       env=module_env(PATH=f"{fake}:{os.environ.get('PATH', '/usr/bin:/bin')}"))
     assert r.returncode == 1, log[-3000:]
     assert f"{good.name}: FAILED: ffmpeg failed: fake ffmpeg: simulated failure" in r.stdout.splitlines(), log[-3000:]
@@ -206,6 +206,27 @@ def test_headless_outputs_survive_failed_runs_and_play_without_python(tmp_path, 
     r, log = headless("animate", good, "--out", out, "--render", env=module_env(PATH=str(empty)))
     assert r.returncode == 1 and "headless: --render needs ffmpeg (apt-get install ffmpeg)" in r.stderr, log[-3000:]
     unchanged("bad --out, no ffmpeg")
+
+
+def test_headless_progress_lines_and_no_render_chatter(tmp_path):
+    """A progress line per stage with percent, frames/s and time left (a line every few seconds when
+    the output is not a terminal, the last one always), Blender's per-frame render lines and the
+    hidden part file's name kept out, the summary line at the end."""
+    if not (ROOT / "avatar" / "build_avatar.py").exists():
+        pytest.skip("avatar/build_avatar.py not written yet")
+    if not shutil.which("ffmpeg"):
+        pytest.skip("ffmpeg not installed")
+    demo = ROOT / "examples" / "demo_signer.mp4"
+    r = subprocess.run(blender_cmd(ROOT / "addon" / "headless.py", "animate", demo, "--out", tmp_path, "--render"),
+                       capture_output=True, text=True, timeout=900, env=module_env())
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    lines = r.stdout.splitlines()
+    assert any(ln.startswith("  demo_signer: analysing 100% (90/90 frames") for ln in lines), r.stdout[-2000:]
+    assert any(ln.startswith("  demo_signer: rendering 100% (90/90 frames") for ln in lines), r.stdout[-2000:]
+    assert any("frames/s" in ln and "s left" in ln for ln in lines if "rendering" in ln), r.stdout[-2000:]
+    assert not any(ln.startswith(("Saved:", "Info: Saved", " Time:")) for ln in lines), r.stdout[-2000:]
+    assert "part-" not in r.stdout + r.stderr
+    assert lines[-2].startswith("demo_signer: 90 frames, 90 processed") and lines[-1] == "headless: 1 of 1 videos animated"
 
 
 def test_headless_with_a_decoder(tmp_path):
