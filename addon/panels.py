@@ -30,17 +30,16 @@ class SASL_PT_main(SidebarPanel, bpy.types.Panel):
             box.alert = True
             box.label(text="Native module missing", icon='ERROR')
             box.label(text="Run build_addon.py or install the zip")
+        layout.use_property_split = True
+        layout.use_property_decorate = False
         col = layout.column()
         col.prop(s, "video")
         col.prop(s, "model")
-        row = col.row(align=True)
-        row.prop(s, "preset")
-        row.operator("sasl.reset_params", text="", icon='LOOP_BACK')
-        row.operator("sasl.load_model_params", text="", icon='IMPORT')
+        col.prop(s, "preset")
         col.prop(s, "backend")
         backend = chosen_backend(s, prefs(context))
         if backend != s.backend:  # the scene has not chosen one: the preferences' default applies
-            col.label(text=f"Using the preferences' default: {backend.upper()}", icon='PREFERENCES')
+            col.label(text=f"Default: {backend.upper()}", icon='PREFERENCES')
         col.separator()
         if s.running:
             col.prop(s, "progress", text=s.progress_text or "Analysing", slider=True)
@@ -52,10 +51,13 @@ class SASL_PT_main(SidebarPanel, bpy.types.Panel):
         if r.frames:
             box = layout.box()
             box.label(text=r.video, icon='FILE_MOVIE')
-            box.label(text=f"{r.frames} frames, {r.processed} processed, {r.faces} faces, {r.held} held")
-            box.label(text=f"{r.fps:.0f} frames per second")
+            for name, value in (("Frames", r.frames), ("Processed", r.processed), ("Faces", r.faces),
+                                ("Held faces", r.held), ("Frames/s", f"{r.fps:.0f}")):
+                row = box.split(factor=0.55)
+                row.label(text=name)
+                row.label(text=str(value))
             if r.decoder and r.decoder != "none":
-                box.label(text=f"{r.decoder} decoder changed {r.decoded_changes} wrist cells")
+                box.label(text=f"{r.decoder.capitalize()}: {r.decoded_changes} cells")
             for line in r.warnings.splitlines():
                 box.label(text=line, icon='ERROR')
 
@@ -67,20 +69,22 @@ class SASL_PT_rig(SidebarPanel, bpy.types.Panel):
 
     def draw(self, context):
         s = context.scene.sasl
+        self.layout.use_property_split = True
+        self.layout.use_property_decorate = False
         col = self.layout.column()
         col.operator("sasl.add_avatar", icon='ARMATURE_DATA')
-        col.prop(s, "armature")
-        col.prop(s, "target_right")
-        col.prop(s, "target_left")
+        col.prop(s, "armature", text="Rig")
+        col.prop(s, "target_right", text="Right")
+        col.prop(s, "target_left", text="Left")
         measured = s.armature is not None and "sasl_face_width" in s.armature
         sub = col.column()
         sub.enabled = not measured
-        sub.prop(s, "face_centre")
-        sub.prop(s, "face_width")
+        sub.prop(s, "face_centre", text="Face")
+        sub.prop(s, "face_width", text="Width")
         col.prop(s, "depth")
-        col.prop(s, "clamp_reach")
-        col.prop(s, "interpolation")
-        col.prop(s, "show_video")
+        col.prop(s, "clamp_reach", text="In reach")
+        col.prop(s, "interpolation", text="Keys")
+        col.prop(s, "show_video", text="Video")
 
 
 class SASL_PT_confidence(SidebarPanel, bpy.types.Panel):
@@ -91,8 +95,10 @@ class SASL_PT_confidence(SidebarPanel, bpy.types.Panel):
 
     def draw(self, context):
         s = context.scene.sasl
+        self.layout.use_property_split = True
+        self.layout.use_property_decorate = False
         col = self.layout.column()
-        col.prop(s, "doubt_threshold", slider=True)
+        col.prop(s, "doubt_threshold", text="Below", slider=True)
         if s.result.frames:
             col.label(text=f"{s.result.doubtful} doubtful of {s.result.processed}", icon='MARKER_HLT')
         row = col.row(align=True)
@@ -162,6 +168,8 @@ class SASL_PT_decoder(SidebarPanel, bpy.types.Panel):
 
     def draw(self, context):
         d = getattr(context.scene.sasl, "decoder", None)
+        self.layout.use_property_split = True
+        self.layout.use_property_decorate = False
         col = self.layout.column()
         if d is None or not properties.DECODER_TABLE:
             col.label(text="Needs the native module", icon='ERROR')
@@ -171,18 +179,27 @@ class SASL_PT_decoder(SidebarPanel, bpy.types.Panel):
         prefix = {"viterbi": "prior_", "posterior": "prior_", "smooth": "smooth_"}.get(d.decoder)
         for p in properties.DECODER_TABLE:
             if prefix and p["name"].startswith(prefix):
-                col.prop(d, p["name"])
-        if d.decoder in ("viterbi", "posterior"):
-            col.label(text="Needs a model with probabilities (the bundled one has them)", icon='INFO')
+                col.prop(d, p["name"], text=p["name"][len(prefix):].capitalize())
+
+
+def short_label(name, group):
+    """A parameter's label inside its group's panel: the group's own word dropped (the panel's title
+    says it), so that it fits the default sidebar width; the tooltip has the full name and help."""
+    words = name.split("_")
+    if len(words) > 1 and words[0] in (group, group.rstrip("s"), "face", "skin", "motion", "diff", "mog2", "feature"):
+        words = words[1:]
+    return " ".join(words).capitalize()
 
 
 def _group_panel(group, label):
     def draw(self, context):
         params = context.scene.sasl.params
+        self.layout.use_property_split = True
+        self.layout.use_property_decorate = False
         col = self.layout.column()
         for p in properties.PARAM_TABLE:
             if p["group"] == group:
-                col.prop(params, p["name"])
+                col.prop(params, p["name"], text=short_label(p["name"], group))
 
     return type(f"SASL_PT_params_{group}", (SidebarPanel, bpy.types.Panel), {
         "bl_parent_id": "SASL_PT_params",
@@ -195,7 +212,11 @@ class SASL_PT_params(SidebarPanel, bpy.types.Panel):
     bl_options = {'DEFAULT_CLOSED'}
 
     def draw(self, context):
-        self.layout.label(text=f"From {context.scene.sasl.params_from}", icon='INFO')
+        col = self.layout.column()
+        col.label(text=f"From {context.scene.sasl.params_from}", icon='INFO')
+        row = col.row(align=True)
+        row.operator("sasl.reset_params", text="Preset", icon='LOOP_BACK')
+        row.operator("sasl.load_model_params", text="Model", icon='IMPORT')
 
 
 classes = [SASL_PT_main, SASL_PT_rig, SASL_PT_confidence, SASL_UL_corrections, SASL_PT_calibrate, SASL_PT_preview, SASL_PT_decoder, SASL_PT_params] + [_group_panel(g, l) for g, l in GROUPS]

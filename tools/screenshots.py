@@ -18,7 +18,9 @@ import bpy
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 OUT = os.path.abspath(sys.argv[sys.argv.index("--") + 1] if "--" in sys.argv else "docs/images")
 VIDEO = os.path.join(ROOT, "examples", "demo_signer.mp4")
-OPEN = ("SASL_PT_confidence", "SASL_PT_calibrate")
+SHOTS = [a for a in (sys.argv[sys.argv.index("--") + 2:] if "--" in sys.argv else []) if a] or ["calibrate"]
+OPEN = ("SASL_PT_confidence", "SASL_PT_calibrate") if SHOTS == ["calibrate"] else (
+    "SASL_PT_rig", "SASL_PT_preview", "SASL_PT_decoder", "SASL_PT_params", "SASL_PT_params_face")
 
 bpy.context.preferences.view.show_splash = False
 sys.path.insert(0, ROOT)
@@ -27,7 +29,7 @@ import addon  # noqa: E402
 addon.register()
 panels = sys.modules["addon.panels"]
 for name in OPEN:  # as after a click on the header: the same panel, open
-    cls = getattr(panels, name)
+    cls = getattr(panels, name, None) or next(c for c in panels.classes if c.__name__ == name)
     bpy.utils.unregister_class(cls)
     cls.bl_options = set()
     bpy.utils.register_class(cls)
@@ -93,8 +95,16 @@ def graph_editor():
         bpy.ops.graph.view_all()
 
 
-steps = [sidebar_tab, lambda: shot("calibrate_panel.png"), graph_editor, lambda: shot("confidence_graph.png"),
-         lambda: bpy.ops.wm.quit_blender()]
+def preview_stages():
+    bpy.context.scene.frame_set(30)
+    bpy.ops.sasl.preview()
+
+
+if SHOTS == ["calibrate"]:
+    steps = [sidebar_tab, lambda: shot("calibrate_panel.png"), graph_editor, lambda: shot("confidence_graph.png"),
+             lambda: bpy.ops.wm.quit_blender()]
+else:  # "panels": the other panels open, the preview of frame 30
+    steps = [sidebar_tab, preview_stages, lambda: shot("panels.png"), lambda: bpy.ops.wm.quit_blender()]
 
 
 def run_steps():
