@@ -36,28 +36,33 @@ class ColourSample {
 };
 
 // Frame differencing has no frame diff_span back for the first diff_span frames, so they are never
-// processed: a signer who moves from the first frame would have no pose there. A fresh extractor fed
-// frames 2 x span - 1 down to 0 differences each of those frames against the one span frames later
-// (motion between the two marks the hands where they are in the current frame, as forwards); a frame
-// it processes replaces the unprocessed forward result. The forward pass's later frames are untouched.
+// processed, and a signer who starts nearly still leaves more frames under the motion gate: the
+// avatar would have no pose before the first processed frame. A fresh extractor fed the first
+// frames backwards differences each one against the frame span later (motion between the two marks
+// the hands where they are in the current frame, as forwards); a frame before the first processed
+// one that it processes replaces the forward pass's result. Every frame from the first processed
+// one on is the forward pass's.
 template <typename Classify>
-void run_lead_in(const Backend& backend, const ExtractionParams& params, const std::vector<cv::Mat>& lead_frames,
+int run_lead_in(const Backend& backend, const ExtractionParams& params, const std::vector<cv::Mat>& lead_frames,
                  AnalysisResult& result, Classify& classify, bool keep_features, bool keep_probabilities) {
   const int span = params.diff_span;
-  const int n = static_cast<int>(lead_frames.size());
-  if (n <= span) return;
+  int first = 0;  // the forward pass's first processed frame (the video's length if none)
+  while (first < static_cast<int>(result.frames.size()) && !result.frames[static_cast<size_t>(first)].features.processed)
+    ++first;
+  const int n = std::min(static_cast<int>(lead_frames.size()), first + span);
+  if (first == 0 || n <= span) return 0;
   auto reversed = backend.make_extractor(params);
   std::vector<FramePrediction> found;
   for (int t = n - 1; t >= 0; --t) {
     FrameFeatures f = reversed->process(lead_frames[static_cast<size_t>(t)]);
-    if (t >= span || !f.processed || result.frames[static_cast<size_t>(t)].features.processed) continue;
+    if (t >= first || t + span >= n || !f.processed) continue;
     f.frame = t;
     FramePrediction p;
     p.features = std::move(f);
     found.push_back(std::move(p));
   }
-  if (found.empty()) return;
-  classify(found);
+  if (found.empty()) return 0;
+  classify(found, false);
   for (FramePrediction& p : found) {
     if (!keep_features) p.features.features.release();
     if (!keep_probabilities) {
@@ -70,6 +75,7 @@ void run_lead_in(const Backend& backend, const ExtractionParams& params, const s
     p.features.face = slot.features.face;
     slot = std::move(p);
   }
+  return static_cast<int>(found.size());
 }
 
 }  // namespace
@@ -153,9 +159,10 @@ AnalysisResult analyse_video(const std::string& path, const ExtractionParams& pa
   // Both wrists for the processed frames of a batch, in one classifier call.
   std::vector<float> rows;
   std::vector<size_t> which;
-  auto classify = [&](std::vector<FramePrediction>& batch_out) {
+  // timed: counted in the stage times (the lead-in pass is timed on its own).
+  auto classify = [&](std::vector<FramePrediction>& batch_out, bool timed = true) {
     if (!classifier) return;
-    StageTimer timer(stage_slot(times, &StageTimes::svm_ns));
+    StageTimer timer(timed ? stage_slot(times, &StageTimes::svm_ns) : nullptr);
     rows.clear();
     which.clear();
     for (size_t i = 0; i < batch_out.size(); ++i) {
@@ -172,7 +179,7 @@ AnalysisResult analyse_video(const std::string& path, const ExtractionParams& pa
       for (size_t k = 0; k < which.size(); ++k)
         model->signer.apply(&rows[k * static_cast<size_t>(model->feature_size())], model->grid, cells[k]);
     for (size_t k = 0; k < which.size(); ++k) batch_out[which[k]].cells = std::move(cells[k]);
-    if (times) times->predicted_frames += static_cast<int64_t>(which.size());
+    if (times && timed) times->predicted_frames += static_cast<int64_t>(which.size());
   };
 
   // Frame by frame (latency mode), or several frames in flight in the backend (throughput mode):
@@ -219,10 +226,30 @@ AnalysisResult analyse_video(const std::string& path, const ExtractionParams& pa
   // nose's hue, so it finds nothing and the cells mean nothing. Every 15th frame is sampled.
   ColourSample colour;
 
-  // The lead-in pass needs the first 2 x diff_span frames again.
+  // The lead-in pass needs the frames before the first processed one again, and span more: kept
+  // until then, at most kLeadInFrames of them and kLeadInBytes in all.
   const bool lead_in = params.lead_in && params.motion == MotionMethod::FrameDiff;
-  const size_t lead_frames_wanted = lead_in ? 2 * static_cast<size_t>(params.diff_span) : 0;
+  constexpr size_t kLeadInFrames = 120, kLeadInBytes = size_t(256) << 20;
   std::vector<cv::Mat> lead_frames;
+  size_t lead_bytes = 0;
+  bool lead_full = !lead_in;
+  auto keep_for_lead_in = [&](const cv::Mat& frame) {
+    if (lead_full) return;
+    int seen_processed = -1;
+    for (size_t i = 0; i < result.frames.size(); ++i)
+      if (result.frames[i].features.processed) {
+        seen_processed = static_cast<int>(i);
+        break;
+      }
+    const size_t bytes = frame.total() * frame.elemSize();
+    if ((seen_processed >= 0 && static_cast<int>(lead_frames.size()) >= seen_processed + params.diff_span) ||
+        lead_frames.size() >= kLeadInFrames || lead_bytes + bytes > kLeadInBytes) {
+      lead_full = true;
+      return;
+    }
+    lead_frames.push_back(frame.clone());
+    lead_bytes += bytes;
+  };
 
   std::vector<cv::Mat> frames;
   std::unique_ptr<Batch> pending;  // extracted, being classified beside the next extraction
@@ -239,7 +266,7 @@ AnalysisResult analyse_video(const std::string& path, const ExtractionParams& pa
     if (frames.empty()) break;
     for (size_t i = 0; i < frames.size(); ++i) {
       if ((index + static_cast<int>(i)) % 15 == 0) colour.add(frames[i]);
-      if (lead_frames.size() < lead_frames_wanted) lead_frames.push_back(frames[i].clone());
+      keep_for_lead_in(frames[i]);
     }
     index += static_cast<int>(frames.size());
     b.stages.assign(frames.size(), StageImages{});
@@ -271,8 +298,15 @@ AnalysisResult analyse_video(const std::string& path, const ExtractionParams& pa
   if (pending) finish(*pending);
   if (timing) timing->loop_seconds = (steady_now_ns() - loop_start) * 1e-9;
   if (result.frames.empty()) throw Error("video '" + path + "' has no frames");
-  if (lead_in) run_lead_in(*backend, params, lead_frames, result, classify, options.keep_features,
-                           options.keep_probabilities || decoder_needs_probabilities);
+  if (lead_in) {
+    const int64_t lead_start = timing ? steady_now_ns() : 0;
+    const int replaced = run_lead_in(*backend, params, lead_frames, result, classify, options.keep_features,
+                                     options.keep_probabilities || decoder_needs_probabilities);
+    if (timing) {
+      timing->lead_in_seconds = (steady_now_ns() - lead_start) * 1e-9;
+      timing->lead_in_frames = replaced;
+    }
+  }
   if (classifier) {
     decode_result(result, model->grid, options.decoder);
     result.decoder = options.decoder.decoder;

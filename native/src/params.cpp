@@ -43,8 +43,8 @@ ExtractionParams ExtractionParams::for_preset(Preset preset) {
     p.hue_spread = 1;
     p.motion_fill = 15;
     p.diff_span = 2;
-    // The first diff_span frames have no earlier frame to difference against; a signer who starts
-    // moving at once would otherwise have no pose there (docs/parameters.md).
+    // The first diff_span frames have no earlier frame to difference against, and a nearly still
+    // start falls under the gate: the avatar would have no pose there (docs/parameters.md).
     p.lead_in = true;
     p.scale_to_face = true;
     // No erosion and a small opening: real signers' hands in long sleeves are the only moving skin,
@@ -98,7 +98,7 @@ const std::vector<Entry>& entries() {
       {{"motion", ParamKind::Enum, "", "motion", "Background subtraction: Gaussian mixture (orig) or frame differencing (mod)", 0, 1, "mog2,diff"}, &P::motion},
       {{"diff_threshold", ParamKind::Int, "grey levels", "motion", "Grey-level difference that counts as motion", 0, 255, ""}, &P::diff_threshold},
       {{"diff_span", ParamKind::Int, "frames", "motion", "Difference against the frame this many frames back", 1, 30, ""}, &P::diff_span},
-      {{"lead_in", ParamKind::Bool, "", "motion", "Frame differencing: the first diff_span frames, which have no frame that far back, are differenced against the frame diff_span later instead (a second pass over them, run backwards)", 0, 1, ""}, &P::lead_in},
+      {{"lead_in", ParamKind::Bool, "", "motion", "Frame differencing: the frames before the first processed one (the first diff_span have no frame that far back; a nearly still start falls under the motion gate) are differenced against the frame diff_span later instead, in a second pass run backwards over them (at most 120 frames)", 0, 1, ""}, &P::lead_in},
       {{"mog2_history", ParamKind::Int, "frames", "motion", "Frames in the Gaussian-mixture background model", 1, 10000, ""}, &P::mog2_history},
       {{"mog2_var_threshold", ParamKind::Float, "squared sigma", "motion", "Squared Mahalanobis distance beyond which a pixel is foreground", 1, 1000, ""}, &P::mog2_var_threshold},
       {{"motion_fill", ParamKind::Float, "px@640x480", "motion", "Dilate the motion mask by this side before AND with skin (0: off), so moving limbs are filled, not outlined", 0, 200, ""}, &P::motion_fill},

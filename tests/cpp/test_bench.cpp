@@ -71,8 +71,11 @@ TEST(Timing, LeavesResultsUnchangedAndAddsUp) {
     const StageTimes& t = timing.stages;
     const auto frames = static_cast<int64_t>(b.frames.size());
     EXPECT_EQ(t.frames, frames);
-    EXPECT_EQ(t.masked_frames, b.processed());  // no stage images asked for: masks run on processed frames
-    EXPECT_EQ(t.predicted_frames, b.processed());
+    // No stage images asked for: masks run on processed frames; the lead-in pass's are timed apart.
+    EXPECT_EQ(t.masked_frames + timing.lead_in_frames, b.processed());
+    EXPECT_EQ(t.predicted_frames + timing.lead_in_frames, b.processed());
+    EXPECT_GE(timing.lead_in_seconds, 0);
+    if (timing.lead_in_frames > 0) EXPECT_GT(timing.lead_in_seconds, 0);
     EXPECT_GT(b.processed(), 0);
     for (const int64_t ns : {t.decode_ns, t.colour_ns, t.face_ns, t.motion_ns, t.masks_ns, t.skin_ns, t.morphology_ns,
                              t.align_resize_ns, t.extract_ns, t.svm_ns})

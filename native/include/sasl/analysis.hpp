@@ -36,6 +36,10 @@ struct AnalysisTiming {
   std::vector<double> frame_seconds;
   int batch = 1;                 // frames per extraction call
   std::string classifier;        // Classifier::name(); empty without a model
+  // The lead-in pass (ExtractionParams::lead_in) after the loop, outside the stage times above:
+  // its time (extraction and classification) and the frames it processed.
+  double lead_in_seconds = 0;
+  int lead_in_frames = 0;
 };
 
 struct AnalysisOptions {

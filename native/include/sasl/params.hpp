@@ -48,7 +48,7 @@ struct ExtractionParams {
   MotionMethod motion = MotionMethod::FrameDiff;
   int diff_threshold = 20;           // grey-level difference that counts as motion (0..255)
   int diff_span = 1;                 // difference against the frame this many frames back
-  bool lead_in = false;              // the first diff_span frames differenced against the frame diff_span later
+  bool lead_in = false;              // frames before the first processed one differenced against the frame diff_span later
   int mog2_history = 500;            // frames in the Gaussian-mixture background model
   double mog2_var_threshold = 16;    // squared Mahalanobis distance for foreground
   double motion_fill = 0;            // dilate motion by this side (px at 640x480) before AND with skin; 0 = off
