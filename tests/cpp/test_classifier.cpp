@@ -376,5 +376,5 @@ TEST(CudaClassifier, AnalyseVideoPredictsOnTheGpu) {
               timing.batch, equal, compared);
   ASSERT_GT(compared, 0);
   EXPECT_GE(static_cast<double>(equal) / compared, 0.999);
-  EXPECT_EQ(timing.stages.predicted_frames, b.processed());
+  EXPECT_EQ(timing.stages.predicted_frames + timing.lead_in_frames, b.processed());  // the lead-in is timed apart
 }
