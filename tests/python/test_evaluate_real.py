@@ -62,7 +62,8 @@ def gated(core, clip):
     per-frame held cells {wrist: (n,)}, first processed frame, unprocessed frames after it)."""
     model = core.Model.load(str(MODEL))
     for gate in GATES:
-        r = core.analyse(str(clip), model, params={"min_motion_pixels": str(gate)})
+        # lead_in off: the first frames stay unprocessed, as the scoring cases below need
+        r = core.analyse(str(clip), model, params={"min_motion_pixels": str(gate), "lead_in": "false"})
         proc = np.asarray(r["processed"], dtype=bool)
         pf = np.flatnonzero(proc)
         if len(pf) < 10:
@@ -100,7 +101,8 @@ def test_scoring_on_the_procedural_clip(core, clip, gated, tmp_path):
         write_labels(d / "labels" / f"{stem}.csv", n, pos)
     shutil.copy(clip, d / "nolabels.mp4")
     out = tmp_path / "report"
-    code, rep = ev.run(["--real", str(d), "--model", str(MODEL), "--set", f"min_motion_pixels={gate}", "--quiet",
+    code, rep = ev.run(["--real", str(d), "--model", str(MODEL), "--set", f"min_motion_pixels={gate}",
+                        "--set", "lead_in=false", "--quiet",
                         "--jobs", "2", "--decoder", "none,viterbi", "--report", str(out)])
     assert code == 0 and rep["skipped"] == ["nolabels"]
     clips = {c["name"]: c for c in rep["clips"]}
