@@ -147,7 +147,7 @@ class SASL_PT_preview(SidebarPanel, bpy.types.Panel):
         row.prop(s, "live_preview", toggle=True, icon='FILE_REFRESH', text="")
         images = [i for i in bpy.data.images if i.name.startswith(preview.PREFIX)]
         if not images:
-            col.label(text="Stage images of the current frame appear here")
+            col.label(text="No stage images yet")
             return
         if s.preview_note:
             box = col.box()

@@ -6,6 +6,8 @@
 # Blender. About 30 s.
 #
 #   tools/make_screenshots.sh [OUT_DIR]      (default docs/images)
+# Also the getting-started pictures docs/images/start_*.png (tools/screenshots.py ... start), at 2/3
+# of the window's size.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out=${1:-docs/images}
@@ -18,8 +20,11 @@ xvfb=$!
 trap 'kill $xvfb 2> /dev/null || true' EXIT
 sleep 2
 tmp=$(mktemp -d)
-DISPLAY=$display PYTHONPATH=build/python timeout 300 blender --factory-startup -P tools/screenshots.py -- "$tmp" \
-  > "$tmp/blender.log" 2>&1 || { tail -20 "$tmp/blender.log" >&2; exit 1; }
+for mode in calibrate start; do
+  DISPLAY=$display PYTHONPATH=build/python timeout 300 blender --factory-startup -P tools/screenshots.py -- "$tmp" $mode \
+    > "$tmp/blender.log" 2>&1 || { tail -20 "$tmp/blender.log" >&2; exit 1; }
+done
+for f in "$tmp"/start_*.png; do convert "$f" -resize 1280x "$f"; done
 mkdir -p "$out"
 for f in "$tmp"/*.png; do
   convert "$f" -colors 256 "PNG8:$out/$(basename "$f")"   # UI pictures: a palette keeps them sharp and small

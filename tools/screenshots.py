@@ -7,7 +7,12 @@ tree, the bundled avatar analysing the bundled demo clip.
 Writes OUT_DIR/calibrate_panel.png (3D viewport with the SASL sidebar: the Confidence and Calibrate
 panels open, two corrected frames listed, the doubtful-frame markers on the timeline) and
 OUT_DIR/confidence_graph.png (the Graph Editor showing the right wrist target's sasl_confidence
-curve). Panels that start closed are opened as a click on their header would."""
+curve). With the argument "panels" after OUT_DIR: OUT_DIR/panels.png (the other panels open). With
+"start": the getting-started pictures, from a fresh scene: start_1_panel.png (the SASL tab before
+anything), start_2_avatar.png (after Add SASL avatar: its camera view), start_3_animated.png (after
+Analyse and animate: the video behind the avatar, the result), start_4_preview.png (the Preview
+panel's stage images of frame 30). Panels that start closed are opened as a click on their header
+would."""
 import os
 import shutil
 import sys
@@ -19,8 +24,9 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 OUT = os.path.abspath(sys.argv[sys.argv.index("--") + 1] if "--" in sys.argv else "docs/images")
 VIDEO = os.path.join(ROOT, "examples", "demo_signer.mp4")
 SHOTS = [a for a in (sys.argv[sys.argv.index("--") + 2:] if "--" in sys.argv else []) if a] or ["calibrate"]
-OPEN = ("SASL_PT_confidence", "SASL_PT_calibrate") if SHOTS == ["calibrate"] else (
-    "SASL_PT_rig", "SASL_PT_preview", "SASL_PT_decoder", "SASL_PT_params", "SASL_PT_params_face")
+OPEN = {"calibrate": ("SASL_PT_confidence", "SASL_PT_calibrate"),
+        "panels": ("SASL_PT_rig", "SASL_PT_preview", "SASL_PT_decoder", "SASL_PT_params", "SASL_PT_params_face"),
+        "start": ("SASL_PT_preview",)}[SHOTS[0]]
 
 bpy.context.preferences.view.show_splash = False
 sys.path.insert(0, ROOT)
@@ -100,7 +106,35 @@ def preview_stages():
     bpy.ops.sasl.preview()
 
 
-if SHOTS == ["calibrate"]:
+def start_avatar():
+    win = bpy.context.window_manager.windows[0]
+    area = next(a for a in win.screen.areas if a.type == 'VIEW_3D')
+    with bpy.context.temp_override(window=win, area=area):
+        assert bpy.ops.sasl.add_avatar() == {'FINISHED'}
+
+
+def start_animate():
+    s = bpy.context.scene.sasl
+    folder = tempfile.mkdtemp(prefix="sasl_screenshots_")
+    shutil.copy(VIDEO, folder)
+    bpy.ops.wm.save_as_mainfile(filepath=os.path.join(folder, "signer.blend"))
+    s = bpy.context.scene.sasl
+    s.video = "//" + os.path.basename(VIDEO)
+    assert bpy.ops.sasl.animate() == {'FINISHED'}
+    bpy.context.scene.frame_set(30)
+
+
+def open_sidebar():
+    for area in bpy.context.screen.areas:
+        if area.type == 'VIEW_3D':
+            area.spaces[0].show_region_ui = True
+
+
+if SHOTS[0] == "start":
+    steps = [open_sidebar, sidebar_tab, lambda: shot("start_1_panel.png"), start_avatar,
+             lambda: shot("start_2_avatar.png"), start_animate, lambda: shot("start_3_animated.png"),
+             preview_stages, lambda: shot("start_4_preview.png"), lambda: bpy.ops.wm.quit_blender()]
+elif SHOTS == ["calibrate"]:
     steps = [sidebar_tab, lambda: shot("calibrate_panel.png"), graph_editor, lambda: shot("confidence_graph.png"),
              lambda: bpy.ops.wm.quit_blender()]
 else:  # "panels": the other panels open, the preview of frame 30
@@ -115,7 +149,8 @@ def run_steps():
 
 
 def start():
-    setup()
+    if SHOTS[0] != "start":
+        setup()
     bpy.app.timers.register(run_steps, first_interval=3.0)
 
 
