@@ -1,3 +1,5 @@
+import textwrap
+
 import bpy
 from bpy.props import EnumProperty, StringProperty
 
@@ -25,8 +27,11 @@ class SASL_AddonPreferences(bpy.types.AddonPreferences):
         ok, text = bridge.status()
         box = layout.box()
         box.label(text="Native module: " + ("found" if ok else "missing"), icon='CHECKMARK' if ok else 'ERROR')
-        for chunk in [text[i:i + 90] for i in range(0, len(text), 90)]:
-            box.label(text=chunk)
+        # One row per fact ("; "-separated), wrapped at word boundaries: a cut at a fixed width split
+        # words ("...CUDA devices: no" / "ne").
+        for part in text.split("; "):
+            for line in textwrap.wrap(part, 80) or [""]:
+                box.label(text=line)
 
 
 def register():
