@@ -26,7 +26,7 @@ VIDEO = os.path.join(ROOT, "examples", "demo_signer.mp4")
 SHOTS = [a for a in (sys.argv[sys.argv.index("--") + 2:] if "--" in sys.argv else []) if a] or ["calibrate"]
 OPEN = {"calibrate": ("SASL_PT_confidence", "SASL_PT_calibrate"),
         "panels": ("SASL_PT_rig", "SASL_PT_preview", "SASL_PT_decoder", "SASL_PT_params", "SASL_PT_params_face"),
-        "start": ("SASL_PT_preview",)}[SHOTS[0]]
+        "start": ("SASL_PT_preview",), "thumbs": ("SASL_PT_preview",)}[SHOTS[0]]
 
 bpy.context.preferences.view.show_splash = False
 sys.path.insert(0, ROOT)
@@ -130,7 +130,17 @@ def open_sidebar():
             area.spaces[0].show_region_ui = True
 
 
-if SHOTS[0] == "start":
+def preview_at(frame):
+    def run():
+        bpy.context.scene.frame_set(frame)
+        bpy.ops.sasl.preview()
+    return run
+
+
+if SHOTS[0] == "thumbs":  # the Preview panel's thumbnail after previewing frame 10, then frame 70
+    steps = [open_sidebar, sidebar_tab, start_avatar, start_animate, preview_at(10), lambda: shot("thumbs_10.png"),
+             preview_at(70), lambda: shot("thumbs_70.png"), lambda: bpy.ops.wm.quit_blender()]
+elif SHOTS[0] == "start":
     steps = [open_sidebar, sidebar_tab, lambda: shot("start_1_panel.png"), start_avatar,
              lambda: shot("start_2_avatar.png"), start_animate, lambda: shot("start_3_animated.png"),
              preview_stages, lambda: shot("start_4_preview.png"), lambda: bpy.ops.wm.quit_blender()]
@@ -149,7 +159,7 @@ def run_steps():
 
 
 def start():
-    if SHOTS[0] != "start":
+    if SHOTS[0] not in ("start", "thumbs"):
         setup()
     bpy.app.timers.register(run_steps, first_interval=3.0)
 
