@@ -17,7 +17,7 @@ detectMultiScale(grey, 1.1, 3, minSize 20x20), as the thesis's 'orig' face stage
 the detection rate per subject must be at least 98 %; it also reports how well the largest
 detection overlaps the labelled face box. Label sanity: the CSV has one row per frame, 0-based; the
 share of wrist labels inside the frame (at least 95 % overall); and the spread of the wrists over the
-168 cells of design section 3 (cells computed from the labelled face box): distinct cells per hand
+168 cells of the wrist grid (docs/design.md, "The wrist grid"; cells computed from the labelled face box): distinct cells per hand
 and the largest share of frames in one cell. Exit code 1 when a check fails.
 
 Subjects and the held-out split: corpus/subjects.py. Full-corpus command and timing: corpus/README.md.
@@ -207,7 +207,7 @@ def do_render(args, subject_ids, sign_names):
 # check
 
 def cell(px, py, face):
-    """Design section 3: the grid cell (1..168) of a point, and whether it was inside the grid."""
+    """The wrist grid cell (1..168; docs/design.md, "The wrist grid") of a point, and whether it was inside the grid."""
     fx, fy, fw, fh = face
     s = fw / 2.0
     cx, cy = fx + fw / 2.0, fy + fh / 2.0
