@@ -24,6 +24,20 @@ for mode in calibrate start; do
   DISPLAY=$display PYTHONPATH=build/python timeout 300 blender --factory-startup -P tools/screenshots.py -- "$tmp" $mode \
     > "$tmp/blender.log" 2>&1 || { tail -20 "$tmp/blender.log" >&2; exit 1; }
 done
+# Installing the zip, as a user does, into a home of its own (the picture shows a user's usual paths;
+# this machine's Blender settings stay as they were).
+[ -f dist/sasl_avatar-*.zip ] 2> /dev/null || /usr/bin/python3 build_addon.py > "$tmp/build_addon.log"
+home=/home/user
+made_home=0
+[ -d "$home" ] || { mkdir -p "$home" && made_home=1; }
+if [ -z "$(ls -A "$home" 2> /dev/null)" ] || [ "$made_home" = 1 ]; then
+  DISPLAY=$display HOME=$home timeout 300 blender --factory-startup -P tools/screenshots.py -- "$tmp" prefs \
+    > "$tmp/blender.log" 2>&1 || { tail -20 "$tmp/blender.log" >&2; exit 1; }
+  rm -rf "$home/.config" "$home/.cache" "$home/.local"
+  [ "$made_home" = 1 ] && rmdir "$home"
+else
+  echo "make_screenshots: $home is in use: no picture of the Preferences" >&2
+fi
 for f in "$tmp"/start_*.png; do convert "$f" -resize 1280x "$f"; done
 mkdir -p "$out"
 for f in "$tmp"/*.png; do

@@ -26,19 +26,20 @@ VIDEO = os.path.join(ROOT, "examples", "demo_signer.mp4")
 SHOTS = [a for a in (sys.argv[sys.argv.index("--") + 2:] if "--" in sys.argv else []) if a] or ["calibrate"]
 OPEN = {"calibrate": ("SASL_PT_confidence", "SASL_PT_calibrate"),
         "panels": ("SASL_PT_rig", "SASL_PT_preview", "SASL_PT_decoder", "SASL_PT_params", "SASL_PT_params_face"),
-        "start": ("SASL_PT_preview",), "thumbs": ("SASL_PT_preview",)}[SHOTS[0]]
+        "start": ("SASL_PT_preview",), "thumbs": ("SASL_PT_preview",), "prefs": ()}[SHOTS[0]]
 
 bpy.context.preferences.view.show_splash = False
-sys.path.insert(0, ROOT)
-import addon  # noqa: E402
+if SHOTS[0] != "prefs":  # "prefs" installs the zip instead, as a user does
+    sys.path.insert(0, ROOT)
+    import addon  # noqa: E402
 
-addon.register()
-panels = sys.modules["addon.panels"]
-for name in OPEN:  # as after a click on the header: the same panel, open
-    cls = getattr(panels, name, None) or next(c for c in panels.classes if c.__name__ == name)
-    bpy.utils.unregister_class(cls)
-    cls.bl_options = set()
-    bpy.utils.register_class(cls)
+    addon.register()
+    panels = sys.modules["addon.panels"]
+    for name in OPEN:  # as after a click on the header: the same panel, open
+        cls = getattr(panels, name, None) or next(c for c in panels.classes if c.__name__ == name)
+        bpy.utils.unregister_class(cls)
+        cls.bl_options = set()
+        bpy.utils.register_class(cls)
 
 
 def setup():
@@ -137,7 +138,29 @@ def preview_at(frame):
     return run
 
 
-if SHOTS[0] == "thumbs":  # the Preview panel's thumbnail after previewing frame 10, then frame 70
+def install_zip():
+    """Edit > Preferences > Add-ons > Install..., the zip, the tick: what a user does first."""
+    import glob
+    zips = sorted(glob.glob(os.path.join(ROOT, "dist", "sasl_avatar-*.zip")))
+    assert zips, "no dist/sasl_avatar-*.zip: run build_addon.py first"
+    assert bpy.ops.preferences.addon_install(filepath=zips[-1], overwrite=True) == {'FINISHED'}
+    assert bpy.ops.preferences.addon_enable(module="sasl_avatar") == {'FINISHED'}
+    bpy.context.preferences.active_section = 'ADDONS'
+    bpy.context.window_manager.addon_search = "SASL"
+    bpy.ops.preferences.addon_expand(module="sasl_avatar")
+    bpy.ops.screen.userpref_show()
+
+
+def screen_shot(name):
+    """The whole display (the Preferences open in a window of their own)."""
+    path = os.path.join(OUT, name)
+    os.system(f"import -window root '{path}'")
+    print(f"screenshots: wrote {path}")
+
+
+if SHOTS[0] == "prefs":
+    steps = [install_zip, lambda: screen_shot("start_0_install.png"), lambda: bpy.ops.wm.quit_blender()]
+elif SHOTS[0] == "thumbs":  # the Preview panel's thumbnail after previewing frame 10, then frame 70
     steps = [open_sidebar, sidebar_tab, start_avatar, start_animate, preview_at(10), lambda: shot("thumbs_10.png"),
              preview_at(70), lambda: shot("thumbs_70.png"), lambda: bpy.ops.wm.quit_blender()]
 elif SHOTS[0] == "start":
@@ -159,7 +182,7 @@ def run_steps():
 
 
 def start():
-    if SHOTS[0] not in ("start", "thumbs"):
+    if SHOTS[0] not in ("start", "thumbs", "prefs"):
         setup()
     bpy.app.timers.register(run_steps, first_interval=3.0)
 
