@@ -42,7 +42,9 @@ class SASL_PT_main(SidebarPanel, bpy.types.Panel):
             col.label(text=f"Default: {backend.upper()}", icon='PREFERENCES')
         col.separator()
         if s.running:
-            col.prop(s, "progress", text=s.progress_text or "Analysing", slider=True)
+            row = col.row()
+            row.use_property_split = False  # the words go inside the bar, where they fit
+            row.prop(s, "progress", text=s.progress_text or "Analysing", slider=True)
             col.label(text="Esc cancels", icon='CANCEL')
         else:
             col.operator("sasl.animate", icon='PLAY')

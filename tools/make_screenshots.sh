@@ -20,10 +20,12 @@ xvfb=$!
 trap 'kill $xvfb 2> /dev/null || true' EXIT
 sleep 2
 tmp=$(mktemp -d)
-for mode in calibrate start; do
+for mode in calibrate start cancel; do
+  # Blender ends with exit code 1 after the Esc of the cancel pictures: judged by the pictures there.
   DISPLAY=$display PYTHONPATH=build/python timeout 300 blender --factory-startup -P tools/screenshots.py -- "$tmp" $mode \
-    > "$tmp/blender.log" 2>&1 || { tail -20 "$tmp/blender.log" >&2; exit 1; }
+    > "$tmp/blender.log" 2>&1 || [ "$mode" = cancel ] || { tail -20 "$tmp/blender.log" >&2; exit 1; }
 done
+[ -f "$tmp/cancel_done.png" ] || { tail -20 "$tmp/blender.log" >&2; exit 1; }
 # Installing the zip, as a user does, into a home of its own (the picture shows a user's usual paths;
 # this machine's Blender settings stay as they were).
 [ -f dist/sasl_avatar-*.zip ] 2> /dev/null || /usr/bin/python3 build_addon.py > "$tmp/build_addon.log"
@@ -39,6 +41,7 @@ else
   echo "make_screenshots: $home is in use: no picture of the Preferences" >&2
 fi
 for f in "$tmp"/start_*.png; do convert "$f" -resize 1280x "$f"; done
+for f in "$tmp"/cancel_*.png; do convert "$f" -crop 520x330+1080+60 +repage "$f"; done  # the sidebar
 mkdir -p "$out"
 for f in "$tmp"/*.png; do
   convert "$f" -colors 256 "PNG8:$out/$(basename "$f")"   # UI pictures: a palette keeps them sharp and small

@@ -7,7 +7,10 @@ tree, the bundled avatar analysing the bundled demo clip.
 Writes OUT_DIR/calibrate_panel.png (3D viewport with the SASL sidebar: the Confidence and Calibrate
 panels open, two corrected frames listed, the doubtful-frame markers on the timeline) and
 OUT_DIR/confidence_graph.png (the Graph Editor showing the right wrist target's sasl_confidence
-curve). With the argument "panels" after OUT_DIR: OUT_DIR/panels.png (the other panels open). With
+curve). With "cancel": cancel_running.png (a run in progress on the demo clip played 20 times over:
+the progress bar and "Esc cancels"), cancel_cancelling.png (2 s after Esc) and cancel_done.png (4 s
+later: the scene as it was). With
+the argument "panels" after OUT_DIR: OUT_DIR/panels.png (the other panels open). With
 "start": the getting-started pictures, from a fresh scene: start_1_panel.png (the SASL tab before
 anything), start_2_avatar.png (after Add SASL avatar: its camera view), start_3_animated.png (after
 Analyse and animate: the video behind the avatar, the result), start_4_preview.png (the Preview
@@ -26,7 +29,7 @@ VIDEO = os.path.join(ROOT, "examples", "demo_signer.mp4")
 SHOTS = [a for a in (sys.argv[sys.argv.index("--") + 2:] if "--" in sys.argv else []) if a] or ["calibrate"]
 OPEN = {"calibrate": ("SASL_PT_confidence", "SASL_PT_calibrate"),
         "panels": ("SASL_PT_rig", "SASL_PT_preview", "SASL_PT_decoder", "SASL_PT_params", "SASL_PT_params_face"),
-        "start": ("SASL_PT_preview",), "thumbs": ("SASL_PT_preview",), "prefs": ()}[SHOTS[0]]
+        "start": ("SASL_PT_preview",), "thumbs": ("SASL_PT_preview",), "prefs": (), "cancel": ()}[SHOTS[0]]
 
 bpy.context.preferences.view.show_splash = False
 if SHOTS[0] != "prefs":  # "prefs" installs the zip instead, as a user does
@@ -158,7 +161,31 @@ def screen_shot(name):
     print(f"screenshots: wrote {path}")
 
 
-if SHOTS[0] == "prefs":
+def start_long_run():
+    """Analyse and animate as a click starts it, on a video long enough to catch it running."""
+    start_avatar()
+    folder = tempfile.mkdtemp(prefix="sasl_screenshots_")
+    long = os.path.join(folder, "demo_signer_x20.mp4")
+    os.system(f"ffmpeg -v error -y -stream_loop 19 -i '{VIDEO}' -c copy '{long}'")
+    bpy.ops.wm.save_as_mainfile(filepath=os.path.join(folder, "signer.blend"))
+    bpy.context.scene.sasl.video = "//" + os.path.basename(long)
+    win = bpy.context.window_manager.windows[0]
+    area = next(a for a in win.screen.areas if a.type == 'VIEW_3D')
+    with bpy.context.temp_override(window=win, area=area):
+        bpy.ops.sasl.animate('INVOKE_DEFAULT')
+
+
+def press_esc():
+    win = bpy.context.window_manager.windows[0]
+    area = next(a for a in win.screen.areas if a.type == 'VIEW_3D')
+    os.system(f"xdotool mousemove {area.x + area.width // 2} {win.height - area.y - area.height // 2} key Escape")
+
+
+if SHOTS[0] == "cancel":
+    steps = [open_sidebar, sidebar_tab, start_long_run, lambda: (shot("cancel_running.png"), press_esc()),
+             lambda: shot("cancel_cancelling.png"), lambda: None, lambda: shot("cancel_done.png"),
+             lambda: bpy.ops.wm.quit_blender()]
+elif SHOTS[0] == "prefs":
     steps = [install_zip, lambda: screen_shot("start_0_install.png"), lambda: bpy.ops.wm.quit_blender()]
 elif SHOTS[0] == "thumbs":  # the Preview panel's thumbnail after previewing frame 10, then frame 70
     steps = [open_sidebar, sidebar_tab, start_avatar, start_animate, preview_at(10), lambda: shot("thumbs_10.png"),
@@ -182,7 +209,7 @@ def run_steps():
 
 
 def start():
-    if SHOTS[0] not in ("start", "thumbs", "prefs"):
+    if SHOTS[0] not in ("start", "thumbs", "prefs", "cancel"):
         setup()
     bpy.app.timers.register(run_steps, first_interval=3.0)
 
