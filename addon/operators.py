@@ -154,7 +154,65 @@ def _on_undo_redo(*_args):
     sync_running()
 
 
-class SASL_OT_animate(bpy.types.Operator):
+class JobModal:
+    """The modal half shared by the operators whose work runs on a worker thread: a timer polls the
+    job, Esc cancels it, the panel's progress follows it, and once it ends `finish(context, job)`
+    (the operator's own) reports and returns. `word` names the work in the progress bar;
+    `window_progress` also drives the window manager's progress cursor."""
+    word = "Working"
+    window_progress = False
+    _job = None
+    _timer = None
+
+    def start_job(self, context, job):
+        self._job = job.start()
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(0.1, window=context.window)
+        if self.window_progress:
+            wm.progress_begin(0, 100)
+        _set_running(job.inputs.scene, True)
+        wm.modal_handler_add(self)
+        return {'RUNNING_MODAL'}
+
+    def modal(self, context, event):
+        if event.type == 'ESC':
+            self._job.cancel()
+        if event.type != 'TIMER':
+            return {'PASS_THROUGH'} if not self._job.cancelled else {'RUNNING_MODAL'}
+        scene = bpy.data.scenes.get(self._job.inputs.scene)
+        if scene is not None:
+            scene.sasl.progress_text = progress_text(self._job, self.word)
+            if self._job.total > 0:
+                scene.sasl.progress = 100.0 * self._job.fraction()
+                if self.window_progress:
+                    context.window_manager.progress_update(scene.sasl.progress)
+        for area in context.screen.areas if context.screen else []:
+            if area.type == 'VIEW_3D':
+                area.tag_redraw()
+        if self._job.running():
+            return {'RUNNING_MODAL'}
+        self._cleanup(context)
+        return self.finish(context, self._job)
+
+    def cancel(self, context):
+        """Blender ends the operator (a file is loaded, the window closes): stop the work, keep nothing."""
+        self._job.cancel()
+        self._cleanup(context)
+
+    def _cleanup(self, context):
+        wm = context.window_manager
+        if self._timer is not None:
+            wm.event_timer_remove(self._timer)
+            self._timer = None
+        if self.window_progress:
+            wm.progress_end()
+        _set_running(self._job.inputs.scene, False)
+        scene = bpy.data.scenes.get(self._job.inputs.scene)
+        if scene is not None:
+            scene.sasl.progress, scene.sasl.progress_text = 0.0, ""
+
+
+class SASL_OT_animate(JobModal, bpy.types.Operator):
     """Analyse the video and key the wrist targets on every processed frame"""
     bl_idname = "sasl.animate"
     bl_label = "Analyse and animate"
@@ -162,9 +220,8 @@ class SASL_OT_animate(bpy.types.Operator):
 
     # For tests in background mode, where there is no Esc key: cancel after this many frames.
     cancel_after: IntProperty(default=0, options={'HIDDEN', 'SKIP_SAVE'})
-
-    _job = None
-    _timer = None
+    word = "Analysing"
+    window_progress = True
 
     def _report(self, outcome):
         ret, level, message = outcome
@@ -194,48 +251,10 @@ class SASL_OT_animate(bpy.types.Operator):
         except (bridge.NativeError, animate.AnimateError) as e:
             self.report({'ERROR'}, str(e))
             return {'CANCELLED'}
-        self._job = AnalysisJob(inputs).start()
-        wm = context.window_manager
-        self._timer = wm.event_timer_add(0.1, window=context.window)
-        wm.progress_begin(0, 100)
-        _set_running(inputs.scene, True)
-        wm.modal_handler_add(self)
-        return {'RUNNING_MODAL'}
+        return self.start_job(context, AnalysisJob(inputs))
 
-    def modal(self, context, event):
-        if event.type == 'ESC':
-            self._job.cancel()
-        if event.type != 'TIMER':
-            return {'PASS_THROUGH'} if not self._job.cancelled else {'RUNNING_MODAL'}
-        scene = bpy.data.scenes.get(self._job.inputs.scene)
-        if scene is not None:
-            scene.sasl.progress_text = progress_text(self._job, "Analysing")
-            if self._job.total > 0:
-                scene.sasl.progress = 100.0 * self._job.fraction()
-                context.window_manager.progress_update(scene.sasl.progress)
-        for area in context.screen.areas if context.screen else []:
-            if area.type == 'VIEW_3D':
-                area.tag_redraw()
-        if self._job.running():
-            return {'RUNNING_MODAL'}
-        self._cleanup(context)
-        return self._report(finish_job(context, self._job))
-
-    def cancel(self, context):
-        """Blender ends the operator (a file is loaded, the window closes): stop the work, keep nothing."""
-        self._job.cancel()
-        self._cleanup(context)
-
-    def _cleanup(self, context):
-        wm = context.window_manager
-        if self._timer is not None:
-            wm.event_timer_remove(self._timer)
-            self._timer = None
-        wm.progress_end()
-        _set_running(self._job.inputs.scene, False)
-        scene = bpy.data.scenes.get(self._job.inputs.scene)
-        if scene is not None:
-            scene.sasl.progress, scene.sasl.progress_text = 0.0, ""
+    def finish(self, context, job):
+        return self._report(finish_job(context, job))
 
 
 class SASL_OT_clear_animation(bpy.types.Operator):
@@ -361,14 +380,12 @@ def finish_signer(context, inputs, outcome):
     return {'FINISHED'}, 'INFO', message
 
 
-class SASL_OT_train_signer(bpy.types.Operator):
+class SASL_OT_train_signer(JobModal, bpy.types.Operator):
     """Build a model for this signer from the corrected frames (saved beside the .blend) and animate again with it"""
     bl_idname = "sasl.train_signer"
     bl_label = "Train signer model"
     bl_options = {'REGISTER', 'UNDO'}
-
-    _job = None
-    _timer = None
+    word = "Signer model"
 
     def execute(self, context):
         try:
@@ -390,30 +407,9 @@ class SASL_OT_train_signer(bpy.types.Operator):
         except (bridge.NativeError, signer.CalibrationError, animate.AnimateError) as e:
             self.report({'ERROR'}, str(e))
             return {'CANCELLED'}
-        self._job = SignerJob(inputs, inputs.build).start()
-        wm = context.window_manager
-        self._timer = wm.event_timer_add(0.1, window=context.window)
-        _set_running(inputs.scene, True)
-        wm.modal_handler_add(self)
-        return {'RUNNING_MODAL'}
+        return self.start_job(context, SignerJob(inputs, inputs.build))
 
-    def modal(self, context, event):
-        if event.type == 'ESC':
-            self._job.cancel()
-        if event.type != 'TIMER':
-            return {'PASS_THROUGH'} if not self._job.cancelled else {'RUNNING_MODAL'}
-        scene = bpy.data.scenes.get(self._job.inputs.scene)
-        if scene is not None:
-            scene.sasl.progress_text = progress_text(self._job, "Signer model")
-            if self._job.total > 0:
-                scene.sasl.progress = 100.0 * self._job.fraction()
-        for area in context.screen.areas if context.screen else []:
-            if area.type == 'VIEW_3D':
-                area.tag_redraw()
-        if self._job.running():
-            return {'RUNNING_MODAL'}
-        self._cleanup(context)
-        job = self._job
+    def finish(self, context, job):
         if job.cancelled or isinstance(job.error, bridge.Cancelled):
             self.report({'WARNING'}, CANCELLED_MESSAGE)
             return {'CANCELLED'}
@@ -424,16 +420,6 @@ class SASL_OT_train_signer(bpy.types.Operator):
         self.report({level}, message)
         bpy.ops.sasl.animate('INVOKE_DEFAULT')
         return ret
-
-    def cancel(self, context):
-        self._job.cancel()
-        self._cleanup(context)
-
-    def _cleanup(self, context):
-        if self._timer is not None:
-            context.window_manager.event_timer_remove(self._timer)
-            self._timer = None
-        _set_running(self._job.inputs.scene, False)
 
 
 def run_preview(context, operator=None):

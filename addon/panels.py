@@ -11,6 +11,13 @@ GROUPS = [("face", "Face detection"), ("skin", "Skin"), ("motion", "Motion"), ("
           ("morphology", "Morphology"), ("features", "Alignment and features"), ("speed", "Speed")]
 
 
+def split_column(layout):
+    """A column with labels beside their fields, as Blender's own panels lay them out."""
+    layout.use_property_split = True
+    layout.use_property_decorate = False
+    return layout.column()
+
+
 class SidebarPanel:
     """Where every SASL panel lives: 3D viewport > sidebar (N) > SASL."""
     bl_space_type = 'VIEW_3D'
@@ -30,9 +37,7 @@ class SASL_PT_main(SidebarPanel, bpy.types.Panel):
             box.alert = True
             box.label(text="Native module missing", icon='ERROR')
             box.label(text="Run build_addon.py or install the zip")
-        layout.use_property_split = True
-        layout.use_property_decorate = False
-        col = layout.column()
+        col = split_column(layout)
         col.prop(s, "video")
         col.prop(s, "model")
         col.prop(s, "preset")
@@ -71,9 +76,7 @@ class SASL_PT_rig(SidebarPanel, bpy.types.Panel):
 
     def draw(self, context):
         s = context.scene.sasl
-        self.layout.use_property_split = True
-        self.layout.use_property_decorate = False
-        col = self.layout.column()
+        col = split_column(self.layout)
         col.operator("sasl.add_avatar", icon='ARMATURE_DATA')
         col.prop(s, "armature", text="Rig")
         col.prop(s, "target_right", text="Right")
@@ -97,9 +100,7 @@ class SASL_PT_confidence(SidebarPanel, bpy.types.Panel):
 
     def draw(self, context):
         s = context.scene.sasl
-        self.layout.use_property_split = True
-        self.layout.use_property_decorate = False
-        col = self.layout.column()
+        col = split_column(self.layout)
         col.prop(s, "doubt_threshold", text="Below", slider=True)
         if s.result.frames:
             col.label(text=f"{s.result.doubtful} doubtful of {s.result.processed}", icon='MARKER_HLT')
@@ -170,9 +171,7 @@ class SASL_PT_decoder(SidebarPanel, bpy.types.Panel):
 
     def draw(self, context):
         d = getattr(context.scene.sasl, "decoder", None)
-        self.layout.use_property_split = True
-        self.layout.use_property_decorate = False
-        col = self.layout.column()
+        col = split_column(self.layout)
         if d is None or not properties.DECODER_TABLE:
             col.label(text="Needs the native module", icon='ERROR')
             return
@@ -196,9 +195,7 @@ def short_label(name, group):
 def _group_panel(group, label):
     def draw(self, context):
         params = context.scene.sasl.params
-        self.layout.use_property_split = True
-        self.layout.use_property_decorate = False
-        col = self.layout.column()
+        col = split_column(self.layout)
         for p in properties.PARAM_TABLE:
             if p["group"] == group:
                 col.prop(params, p["name"], text=short_label(p["name"], group))

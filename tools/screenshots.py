@@ -45,16 +45,22 @@ if SHOTS[0] != "prefs":  # "prefs" installs the zip instead, as a user does
         bpy.utils.register_class(cls)
 
 
-def setup():
-    scene = bpy.context.scene
-    s = scene.sasl
-    assert bpy.ops.sasl.add_avatar() == {'FINISHED'}
-    # A saved file beside a copy of the clip: the panel shows the path as a user's would be, "//clip".
+def use_saved_clip(loops=1):
+    """A saved file beside a copy of the demo clip (played `loops` times): the panel shows the path as
+    a user's would be, "//clip"."""
     folder = tempfile.mkdtemp(prefix="sasl_screenshots_")
-    shutil.copy(VIDEO, folder)
+    name = os.path.basename(VIDEO) if loops == 1 else f"demo_signer_x{loops}.mp4"
+    if loops == 1:
+        shutil.copy(VIDEO, folder)
+    else:
+        os.system(f"ffmpeg -v error -y -stream_loop {loops - 1} -i '{VIDEO}' -c copy '{os.path.join(folder, name)}'")
     bpy.ops.wm.save_as_mainfile(filepath=os.path.join(folder, "signer.blend"))
-    s = bpy.context.scene.sasl
-    s.video = "//" + os.path.basename(VIDEO)
+    bpy.context.scene.sasl.video = "//" + name
+
+
+def setup():
+    assert bpy.ops.sasl.add_avatar() == {'FINISHED'}
+    use_saved_clip()
     assert bpy.ops.sasl.animate() == {'FINISHED'}
     for _ in range(2):  # two frames accepted as the targets stand
         bpy.ops.sasl.next_correction()
@@ -105,11 +111,6 @@ def graph_editor():
         bpy.ops.graph.view_all()
 
 
-def preview_stages():
-    bpy.context.scene.frame_set(30)
-    bpy.ops.sasl.preview()
-
-
 def start_avatar():
     win = bpy.context.window_manager.windows[0]
     area = next(a for a in win.screen.areas if a.type == 'VIEW_3D')
@@ -118,12 +119,7 @@ def start_avatar():
 
 
 def start_animate():
-    s = bpy.context.scene.sasl
-    folder = tempfile.mkdtemp(prefix="sasl_screenshots_")
-    shutil.copy(VIDEO, folder)
-    bpy.ops.wm.save_as_mainfile(filepath=os.path.join(folder, "signer.blend"))
-    s = bpy.context.scene.sasl
-    s.video = "//" + os.path.basename(VIDEO)
+    use_saved_clip()
     assert bpy.ops.sasl.animate() == {'FINISHED'}
     bpy.context.scene.frame_set(30)
 
@@ -164,11 +160,7 @@ def screen_shot(name):
 def start_long_run():
     """Analyse and animate as a click starts it, on a video long enough to catch it running."""
     start_avatar()
-    folder = tempfile.mkdtemp(prefix="sasl_screenshots_")
-    long = os.path.join(folder, "demo_signer_x20.mp4")
-    os.system(f"ffmpeg -v error -y -stream_loop 19 -i '{VIDEO}' -c copy '{long}'")
-    bpy.ops.wm.save_as_mainfile(filepath=os.path.join(folder, "signer.blend"))
-    bpy.context.scene.sasl.video = "//" + os.path.basename(long)
+    use_saved_clip(loops=20)
     win = bpy.context.window_manager.windows[0]
     area = next(a for a in win.screen.areas if a.type == 'VIEW_3D')
     with bpy.context.temp_override(window=win, area=area):
@@ -193,12 +185,12 @@ elif SHOTS[0] == "thumbs":  # the Preview panel's thumbnail after previewing fra
 elif SHOTS[0] == "start":
     steps = [open_sidebar, sidebar_tab, lambda: shot("start_1_panel.png"), start_avatar,
              lambda: shot("start_2_avatar.png"), start_animate, lambda: shot("start_3_animated.png"),
-             preview_stages, lambda: shot("start_4_preview.png"), lambda: bpy.ops.wm.quit_blender()]
+             preview_at(30), lambda: shot("start_4_preview.png"), lambda: bpy.ops.wm.quit_blender()]
 elif SHOTS == ["calibrate"]:
     steps = [sidebar_tab, lambda: shot("calibrate_panel.png"), graph_editor, lambda: shot("confidence_graph.png"),
              lambda: bpy.ops.wm.quit_blender()]
 else:  # "panels": the other panels open, the preview of frame 30
-    steps = [sidebar_tab, preview_stages, lambda: shot("panels.png"), lambda: bpy.ops.wm.quit_blender()]
+    steps = [sidebar_tab, preview_at(30), lambda: shot("panels.png"), lambda: bpy.ops.wm.quit_blender()]
 
 
 def run_steps():

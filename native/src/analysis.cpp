@@ -44,11 +44,10 @@ class ColourSample {
 // one on is the forward pass's.
 template <typename Classify>
 int run_lead_in(const Backend& backend, const ExtractionParams& params, const std::vector<cv::Mat>& lead_frames,
-                 AnalysisResult& result, Classify& classify, bool keep_features, bool keep_probabilities) {
+                int first_processed, AnalysisResult& result, Classify& classify, bool keep_features, bool keep_probabilities) {
   const int span = params.diff_span;
-  int first = 0;  // the forward pass's first processed frame (the video's length if none)
-  while (first < static_cast<int>(result.frames.size()) && !result.frames[static_cast<size_t>(first)].features.processed)
-    ++first;
+  // The forward pass's first processed frame (the video's length if none).
+  const int first = first_processed >= 0 ? first_processed : static_cast<int>(result.frames.size());
   const int n = std::min(static_cast<int>(lead_frames.size()), first + span);
   if (first == 0 || n <= span) return 0;
   auto reversed = backend.make_extractor(params);
@@ -204,6 +203,7 @@ AnalysisResult analyse_video(const std::string& path, const ExtractionParams& pa
   // Everything after prediction, per frame and in frame order. A frame's time: its batch's from
   // reading to classification (shared out over the batch); with classification beside extraction,
   // the time since the previous batch was done, shared out (so the times add up to end to end).
+  int seen_processed = -1;  // the first processed frame handed out so far (finish() sets it)
   auto finish = [&](Batch& b) {
     if (b.classified.valid()) b.classified.get();
     if (timing) {
@@ -217,6 +217,7 @@ AnalysisResult analyse_video(const std::string& path, const ExtractionParams& pa
       if (b.wanted[i]) write_stage_images(options.dump_dir, index, *b.wanted[i]);
       if (!options.keep_features) b.out[i].features.features.release();
       if (!options.keep_probabilities && !decoder_needs_probabilities) drop_probabilities(b.out[i]);
+      if (seen_processed < 0 && b.out[i].features.processed) seen_processed = index;
       result.frames.push_back(std::move(b.out[i]));
       if (options.progress && !options.progress(index + 1, expected)) throw Cancelled();
     }
@@ -235,12 +236,6 @@ AnalysisResult analyse_video(const std::string& path, const ExtractionParams& pa
   bool lead_full = !lead_in;
   auto keep_for_lead_in = [&](const cv::Mat& frame) {
     if (lead_full) return;
-    int seen_processed = -1;
-    for (size_t i = 0; i < result.frames.size(); ++i)
-      if (result.frames[i].features.processed) {
-        seen_processed = static_cast<int>(i);
-        break;
-      }
     const size_t bytes = frame.total() * frame.elemSize();
     if ((seen_processed >= 0 && static_cast<int>(lead_frames.size()) >= seen_processed + params.diff_span) ||
         lead_frames.size() >= kLeadInFrames || lead_bytes + bytes > kLeadInBytes) {
@@ -300,7 +295,7 @@ AnalysisResult analyse_video(const std::string& path, const ExtractionParams& pa
   if (result.frames.empty()) throw Error("video '" + path + "' has no frames");
   if (lead_in) {
     const int64_t lead_start = timing ? steady_now_ns() : 0;
-    const int replaced = run_lead_in(*backend, params, lead_frames, result, classify, options.keep_features,
+    const int replaced = run_lead_in(*backend, params, lead_frames, seen_processed, result, classify, options.keep_features,
                                      options.keep_probabilities || decoder_needs_probabilities);
     if (timing) {
       timing->lead_in_seconds = (steady_now_ns() - lead_start) * 1e-9;
