@@ -7,7 +7,7 @@ from bpy.props import IntProperty
 
 from . import bridge
 from .core import animate, confidence, preview, signer
-from .core.job import AnalysisJob, SignerJob
+from .core.job import AnalysisJob, SignerJob, abandon, wait_abandoned
 from .properties import decoder_values, param_values, set_param_values
 
 ADDON_ID = __package__
@@ -98,13 +98,14 @@ def apply_analysis(context, inputs, result):
 CANCELLED_MESSAGE = "cancelled: the scene is unchanged"
 
 
-def progress_text(job, what):
-    """The progress bar's words: what the job is doing from its first moment on."""
+def progress_text(job):
+    """The progress bar's words: what the job is doing from its first moment on (short enough to fit
+    beside the percentage at the default sidebar width)."""
     if job.cancelled:
         return "Cancelling"
     if job.total <= 0:
         return "Loading the model"  # the model loads (seconds) before the first frame
-    return f"{what}: frame {job.done} of {job.total}"
+    return f"{job.done}/{job.total} frames"
 
 
 def finish_job(context, job):
@@ -154,12 +155,22 @@ def _on_undo_redo(*_args):
     sync_running()
 
 
+def redraw_sidebars(context):
+    """Only the sidebars, where the progress is drawn: the viewport does not change while a job runs,
+    and redrawing it (software GL, a busy CPU) can hold up Blender's event loop for seconds, Esc and
+    the timer included."""
+    for area in context.screen.areas if context.screen else []:
+        if area.type == 'VIEW_3D':
+            for region in area.regions:
+                if region.type == 'UI':
+                    region.tag_redraw()
+
+
 class JobModal:
     """The modal half shared by the operators whose work runs on a worker thread: a timer polls the
-    job, Esc cancels it, the panel's progress follows it, and once it ends `finish(context, job)`
-    (the operator's own) reports and returns. `word` names the work in the progress bar;
-    `window_progress` also drives the window manager's progress cursor."""
-    word = "Working"
+    job, Esc cancels it and ends the operator at once, the panel's progress follows it, and once it
+    ends `finish(context, job)` (the operator's own) reports and returns. `window_progress` also
+    drives the window manager's progress cursor."""
     window_progress = False
     _job = None
     _timer = None
@@ -176,19 +187,22 @@ class JobModal:
 
     def modal(self, context, event):
         if event.type == 'ESC':
+            # Ends at once: the worker stops at its next progress check (a model still loading
+            # finishes loading first) and its result is dropped; nothing of it reaches the scene.
             self._job.cancel()
+            abandon(self._job)
+            self._cleanup(context)
+            return self.finish(context, self._job)
         if event.type != 'TIMER':
-            return {'PASS_THROUGH'} if not self._job.cancelled else {'RUNNING_MODAL'}
+            return {'PASS_THROUGH'}
         scene = bpy.data.scenes.get(self._job.inputs.scene)
         if scene is not None:
-            scene.sasl.progress_text = progress_text(self._job, self.word)
+            scene.sasl.progress_text = progress_text(self._job)
             if self._job.total > 0:
                 scene.sasl.progress = 100.0 * self._job.fraction()
                 if self.window_progress:
                     context.window_manager.progress_update(scene.sasl.progress)
-        for area in context.screen.areas if context.screen else []:
-            if area.type == 'VIEW_3D':
-                area.tag_redraw()
+        redraw_sidebars(context)
         if self._job.running():
             return {'RUNNING_MODAL'}
         self._cleanup(context)
@@ -197,6 +211,7 @@ class JobModal:
     def cancel(self, context):
         """Blender ends the operator (a file is loaded, the window closes): stop the work, keep nothing."""
         self._job.cancel()
+        abandon(self._job)
         self._cleanup(context)
 
     def _cleanup(self, context):
@@ -210,6 +225,7 @@ class JobModal:
         scene = bpy.data.scenes.get(self._job.inputs.scene)
         if scene is not None:
             scene.sasl.progress, scene.sasl.progress_text = 0.0, ""
+        redraw_sidebars(context)
 
 
 class SASL_OT_animate(JobModal, bpy.types.Operator):
@@ -220,7 +236,6 @@ class SASL_OT_animate(JobModal, bpy.types.Operator):
 
     # For tests in background mode, where there is no Esc key: cancel after this many frames.
     cancel_after: IntProperty(default=0, options={'HIDDEN', 'SKIP_SAVE'})
-    word = "Analysing"
     window_progress = True
 
     def _report(self, outcome):
@@ -385,7 +400,6 @@ class SASL_OT_train_signer(JobModal, bpy.types.Operator):
     bl_idname = "sasl.train_signer"
     bl_label = "Train signer model"
     bl_options = {'REGISTER', 'UNDO'}
-    word = "Signer model"
 
     def execute(self, context):
         try:
@@ -563,6 +577,7 @@ def register():
 
 
 def unregister():
+    wait_abandoned(timeout=10.0)  # the module's functions must outlive a worker still ending
     for name, fn in _HANDLERS:
         handlers = getattr(bpy.app.handlers, name)
         while fn in handlers:

@@ -10,6 +10,7 @@ packages=(
   pybind11-dev python3-dev python3-numpy python3-pytest python3-opencv python3-skimage
   libgtest-dev
   blender                              # Debian's Blender 3.4 (Python 3.11)
+  xvfb xdotool                         # Blender tests in a real window (Esc, the camera view)
   ffmpeg                               # H.264 for generated clips and renders
   slurm-wlm munge                      # tests/python/test_slurm.py's one-machine Slurm cluster (root)
   clang libclang-rt-dev                # the sanitizer build and the libFuzzer targets

@@ -21,7 +21,8 @@ trap 'kill $xvfb 2> /dev/null || true' EXIT
 sleep 2
 tmp=$(mktemp -d)
 for mode in calibrate start cancel; do
-  # Blender ends with exit code 1 after the Esc of the cancel pictures: judged by the pictures there.
+  # Blender's own exit code is 1 after any Esc press in its window (it keeps the key as a break
+  # request until it quits), so the cancel pictures' run is judged by its pictures.
   DISPLAY=$display PYTHONPATH=build/python timeout 300 blender --factory-startup -P tools/screenshots.py -- "$tmp" $mode \
     > "$tmp/blender.log" 2>&1 || [ "$mode" = cancel ] || { tail -20 "$tmp/blender.log" >&2; exit 1; }
 done

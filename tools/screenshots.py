@@ -8,8 +8,7 @@ Writes OUT_DIR/calibrate_panel.png (3D viewport with the SASL sidebar: the Confi
 panels open, two corrected frames listed, the doubtful-frame markers on the timeline) and
 OUT_DIR/confidence_graph.png (the Graph Editor showing the right wrist target's sasl_confidence
 curve). With "cancel": cancel_running.png (a run in progress on the demo clip played 20 times over:
-the progress bar and "Esc cancels"), cancel_cancelling.png (2 s after Esc) and cancel_done.png (4 s
-later: the scene as it was). With
+the progress bar and "Esc cancels") and cancel_done.png (2 s after Esc: the scene as it was). With
 the argument "panels" after OUT_DIR: OUT_DIR/panels.png (the other panels open). With
 "start": the getting-started pictures, from a fresh scene: start_1_panel.png (the SASL tab before
 anything), start_2_avatar.png (after Add SASL avatar: its camera view), start_3_animated.png (after
@@ -175,8 +174,7 @@ def press_esc():
 
 if SHOTS[0] == "cancel":
     steps = [open_sidebar, sidebar_tab, start_long_run, lambda: (shot("cancel_running.png"), press_esc()),
-             lambda: shot("cancel_cancelling.png"), lambda: None, lambda: shot("cancel_done.png"),
-             lambda: bpy.ops.wm.quit_blender()]
+             lambda: shot("cancel_done.png"), lambda: bpy.ops.wm.quit_blender()]
 elif SHOTS[0] == "prefs":
     steps = [install_zip, lambda: screen_shot("start_0_install.png"), lambda: bpy.ops.wm.quit_blender()]
 elif SHOTS[0] == "thumbs":  # the Preview panel's thumbnail after previewing frame 10, then frame 70

@@ -7,6 +7,26 @@ import threading
 
 from .. import bridge
 
+# Cancelled jobs whose worker thread may still be ending (at its next progress check): their
+# results are dropped, and unregistering waits for them.
+_abandoned = []
+
+
+def abandon(job):
+    """The operator has ended (Esc, a file load): the job's result is no longer wanted."""
+    job.cancel()
+    _abandoned[:] = [j for j in _abandoned if j.running()]
+    if job.running():
+        _abandoned.append(job)
+
+
+def wait_abandoned(timeout=None):
+    """Waits for the abandoned jobs' threads to end; True when none is left running."""
+    for j in list(_abandoned):
+        j.wait(timeout)
+    _abandoned[:] = [j for j in _abandoned if j.running()]
+    return not _abandoned
+
 
 class AnalysisJob:
     """One analysis of inputs (video, model, params, preset, backend) on a worker thread.

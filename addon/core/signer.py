@@ -124,6 +124,8 @@ def build(base_path, video, corrections, out_path, backend="cpu", progress=None)
     if not feats:
         raise CalibrationError("none of the corrected frames was processed (too little motion on each): "
                                "correct frames where the signer moves")
+    if progress is not None and progress(len(r["features"]), len(r["features"])) is False:
+        raise bridge.Cancelled()  # cancelled after the last frame: nothing is written
     info = (f"signer model: {os.path.basename(base_path)} calibrated on {len(feats)} corrected frames of "
             f"{os.path.basename(video)}")
     bridge.calibrated_model(base_path, np.stack(feats), np.asarray(right, np.int32), np.asarray(left, np.int32),

@@ -96,15 +96,15 @@ def run_modal_job(label, during, want_ret, want_level, want_text):
     scene = bpy.context.scene
     inputs = OPS.Inputs(None, bpy.context)
     OPS._set_running(inputs.scene, True)  # as invoke() does
-    check(OPS.progress_text(JOB.AnalysisJob(inputs), "Analysing") == "Loading the model",
+    check(OPS.progress_text(JOB.AnalysisJob(inputs)) == "Loading the model",
           "a job before its first frame does not say it is loading the model")
     job, resume = paused_job(inputs)
     total = job.total
-    text = OPS.progress_text(job, "Analysing")
-    check(text == f"Analysing: frame {job.done} of {total}", f"{label}: progress text {text!r}")
+    text = OPS.progress_text(job)
+    check(text == f"{job.done}/{total} frames", f"{label}: progress text {text!r}")
     during(job)
     if job.cancelled:
-        check(OPS.progress_text(job, "Analysing") == "Cancelling", f"{label}: no 'Cancelling' after Esc")
+        check(OPS.progress_text(job) == "Cancelling", f"{label}: no 'Cancelling' after Esc")
     resume.set()
     check(job.wait(300), f"{label}: the job did not end")
     OPS._set_running(inputs.scene, False)  # as _cleanup() does

@@ -266,3 +266,45 @@ def test_calibrate_to_one_signer_end_to_end(tmp_path):
     demo = ROOT / "examples" / "demo_signer.mp4"
     out = run_blender(SCRIPTS / "test_calibrate.py", demo, demo.with_suffix(".csv"), tmp_path)
     assert "CALIBRATE OK" in out
+
+
+def test_window_esc_ends_the_run_at_once_and_the_camera_view_shows_the_video(tmp_path):
+    """In a real Blender window under Xvfb: Esc at three moments of a run (while the model loads,
+    early, later) ends the operator in the Esc event itself with the scene unchanged; after a full
+    run the camera view shows the video behind the avatar (its pixels follow the video frame)."""
+    import json
+    import random
+    for tool in ("Xvfb", "xdotool", "ffmpeg"):
+        if not shutil.which(tool):
+            pytest.skip(f"{tool} not installed (the README's test command installs it)")
+    demo = ROOT / "examples" / "demo_signer.mp4"
+    long_clip = tmp_path / "demo_x20.mp4"  # 1,800 frames: long enough to catch the run going
+    subprocess.run(["ffmpeg", "-v", "error", "-y", "-stream_loop", "19", "-i", str(demo), "-c", "copy",
+                    str(long_clip)], check=True, timeout=120)
+    display = f":{random.randint(200, 400)}"
+    xvfb = subprocess.Popen(["Xvfb", display, "-screen", "0", "1920x1080x24", "-nolisten", "tcp"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        import time
+        time.sleep(2)
+        out = tmp_path / "window.json"
+        r = subprocess.run(["blender", "--factory-startup", "-P", str(SCRIPTS / "window_cancel.py"), "--",
+                            str(long_clip), str(out)], capture_output=True, text=True, timeout=600,
+                           env=module_env(DISPLAY=display))
+    finally:
+        xvfb.terminate()
+        xvfb.wait(10)
+    assert out.exists(), r.stdout[-3000:] + r.stderr[-3000:]
+    report = json.loads(out.read_text())
+    print(json.dumps(report, indent=1))
+    assert not report["errors"], report["errors"]
+    assert len(report["trials"]) == 3
+    for t in report["trials"]:
+        where = f"Esc {t['delay_s']} s after the click"
+        assert t["invoke"] == ["RUNNING_MODAL"], where
+        assert t["esc_seen"], f"{where}: the operator never saw the Esc"
+        assert t["esc_returned"] == ["CANCELLED"] and t["running_after_esc"] is False, where
+        assert t["ended"] and not t["changed"], f"{where}: the scene changed: {t['changed']}"
+    view = report["camera_view"]
+    assert view["mean_abs_difference"] > 0.02, f"the video adds nothing to the camera view: {view}"
+    assert view["corr_added_video"] > 0.5, f"what the camera view adds does not follow the video frame: {view}"
