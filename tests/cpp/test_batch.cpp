@@ -26,9 +26,11 @@ std::string write_clip(const fs::path& dir, const std::string& name, int frames,
   const cv::Size size(320, 240);
   cv::Mat head;
   std::string photo = SASL_ASTRONAUT_PNG;
-  if (photo.empty() || !fs::exists(photo)) photo = sasl_test::source_dir() + "/tests/data/generated/astronaut.png";
-  // A GPU host without Debian's OpenCV may carry only the PPM copy (make_cuda_test_data.sh writes both).
-  if (!fs::exists(photo)) photo = sasl_test::source_dir() + "/tests/data/generated/astronaut.ppm";
+  // A GPU host without Debian's OpenCV carries copies in $SASL_CUDA_CLIPS, and its stand-in
+  // imgcodecs reads the PPM one (tools/gpu-host/make_data.sh writes both).
+  const std::string carried = sasl_test::carried_dir();
+  if ((photo.empty() || !fs::exists(photo)) && !carried.empty()) photo = carried + "/astronaut.png";
+  if (!fs::exists(photo) && !carried.empty()) photo = carried + "/astronaut.ppm";
   if (fs::exists(photo)) {
     const cv::Mat p = cv::imread(photo);
     if (!p.empty()) cv::resize(p(cv::Rect(140, 20, 180, 180)), head, {100, 100}, 0, 0, cv::INTER_AREA);
@@ -86,12 +88,14 @@ void check_batch(const std::vector<std::string>& workers, const std::string& ref
   const std::string model_path = sasl_test::source_dir() + "/models/default.saslmodel";
   if (!fs::exists(model_path)) GTEST_SKIP() << model_path << " not found";
   const WristModel model = WristModel::load(model_path);
+  ExtractionParams params = model.extraction;
+  if (params.cascade.empty()) params.cascade = sasl_test::default_cascade();  // a copy where none is installed
   const Clips clips;
   AnalysisOptions o;
   o.backend = reference_backend;
   std::vector<AnalysisResult> alone(clips.videos.size());
   for (size_t i = 0; i < clips.videos.size(); ++i)
-    if (i != 2) alone[i] = analyse_video(clips.videos[i], model.extraction, &model, o);
+    if (i != 2) alone[i] = analyse_video(clips.videos[i], params, &model, o);
 
   std::vector<int> order;
   std::vector<std::string> used;
@@ -102,7 +106,7 @@ void check_batch(const std::vector<std::string>& workers, const std::string& ref
     EXPECT_EQ(done, ++progress_calls);
     return true;
   };
-  analyse_batch(clips.videos, model.extraction, &model, workers, o, [&](BatchVideoResult& r) {
+  analyse_batch(clips.videos, params, &model, workers, o, [&](BatchVideoResult& r) {
     order.push_back(r.index);
     used.push_back(r.worker);
     EXPECT_EQ(r.video, clips.videos[static_cast<size_t>(r.index)]);

@@ -7,9 +7,8 @@
 //
 //   [cuda-classifier] CLIP PRESET: N frames, cells equal a/N (right b, left c), max |p diff| d
 //
-// Clips: tests/data/generated/real_*.y4m[.gz] (tools/make_cuda_test_data.sh; for a GPU host
-// without videoio), under $SASL_CUDA_CLIPS, ./tests/data/generated or the source tree, else
-// SASL_SHARED_DIR/real/*.mp4 where OpenCV can read them. The CUDA tests skip without a device.
+// Clips: real_*.y4m[.gz] in $SASL_CUDA_CLIPS (tools/gpu-host/make_data.sh, for a GPU host
+// without videoio), else the real .mp4 clips (sasl_test::real_dir()) where OpenCV can read them. The CUDA tests skip without a device.
 #include <gtest/gtest.h>
 
 #include <functional>
@@ -52,9 +51,7 @@ bool ends_with(const std::string& s, const std::string& suffix) {
 
 std::vector<fs::path> data_dirs() {
   std::vector<fs::path> dirs;
-  if (const char* env = std::getenv("SASL_CUDA_CLIPS")) dirs.emplace_back(env);
-  dirs.emplace_back("tests/data/generated");
-  dirs.emplace_back(sasl_test::source_dir() + "/tests/data/generated");
+  if (!sasl_test::carried_dir().empty()) dirs.emplace_back(sasl_test::carried_dir());
   std::vector<fs::path> out;
   std::set<std::string> seen;
   std::error_code ec;
@@ -85,8 +82,8 @@ std::vector<fs::path> real_clips() {
     for (const auto& p : here)
       if (have.insert(stem_of(p)).second) out.push_back(p);
   }
-  const fs::path shared = fs::path(SASL_SHARED_DIR) / "real";
-  if (!std::string(SASL_SHARED_DIR).empty() && fs::is_directory(shared, ec)) {
+  const std::string shared = sasl_test::real_dir();
+  if (!shared.empty() && fs::is_directory(shared, ec)) {
     std::vector<fs::path> mp4;
     for (const auto& e : fs::directory_iterator(shared, ec))
       if (e.path().extension() == ".mp4" && !have.count(e.path().stem().string())) mp4.push_back(e.path());
@@ -140,14 +137,9 @@ std::vector<cv::Mat> read_clip(const fs::path& path) {
   }
 }
 
-// The installed default cascade, else a copy beside the clips (for a GPU host without opencv-data).
-std::string cascade_file() {
-  std::error_code ec;
-  if (fs::exists("/usr/share/opencv4/haarcascades/haarcascade_frontalface_alt2.xml", ec)) return "";
-  for (const auto& d : data_dirs())
-    if (fs::exists(d / "haarcascade_frontalface_alt2.xml", ec)) return (d / "haarcascade_frontalface_alt2.xml").string();
-  return "";
-}
+// The installed default cascade, else the copy in $SASL_CUDA_CLIPS (a GPU host without
+// opencv-data; test_paths.hpp).
+std::string cascade_file() { return sasl_test::default_cascade(); }
 
 // The processed frames' feature vectors (rows of 1200 floats) of a clip, extracted on the CPU.
 std::vector<float> cpu_features(const std::vector<cv::Mat>& frames, ExtractionParams p, int& n) {
@@ -311,8 +303,8 @@ TEST(CudaClassifier, CellsEqualTheCpuOnRealClipFeatures) {
     }
   }
   if (clips == 0)
-    GTEST_SKIP() << "no real clip readable: run tools/make_cuda_test_data.sh and carry tests/data/generated, or set "
-                    "SASL_CUDA_CLIPS";
+    GTEST_SKIP() << "no real clip readable: " << sasl_test::real_missing("the real clips")
+                 << " (without videoio: .y4m copies in $SASL_CUDA_CLIPS, tools/gpu-host/make_data.sh)";
   ASSERT_GT(frames, 0);
   const double share = static_cast<double>(equal) / frames, share_cells = static_cast<double>(equal_cells_only) / frames;
   std::printf("[cuda-classifier] all: %lld frames, cells equal on %.2f%% (with probabilities), %.2f%% (cells only)\n",

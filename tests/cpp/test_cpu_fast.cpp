@@ -10,7 +10,7 @@
 //
 //   [fast-vs-plain] CLIP PRESET: N frames, faces equal a/N, features equal b/N, cells equal c/N (P%)
 //
-// Clips: the real ones in SASL_SHARED_DIR/real (skipped when absent) and one drawn by
+// Clips: the real ones in sasl_test::real_dir() (skipped when absent) and one drawn by
 // tools/make_procedural_clip.py (skipped when it cannot run here).
 #include <gtest/gtest.h>
 #include <unistd.h>
@@ -41,6 +41,7 @@
 #include "sasl/model.hpp"
 #include "sasl/stages.hpp"
 #include "sasl/video.hpp"
+#include "test_paths.hpp"
 
 using namespace sasl;
 namespace fs = std::filesystem;
@@ -48,7 +49,7 @@ namespace cc = sasl::cuda::cascade;
 
 namespace {
 
-const std::string kModel = std::string(SASL_SOURCE_DIR) + "/models/default.saslmodel";
+const std::string kModel = sasl_test::source_dir() + "/models/default.saslmodel";
 const std::string kCascade = SASL_TEST_CASCADE;
 
 std::vector<cv::Mat> read_frames(const std::string& path, int limit = 1 << 30) {
@@ -62,9 +63,9 @@ std::vector<cv::Mat> read_frames(const std::string& path, int limit = 1 << 30) {
 // The real clips OpenCV can read here, sorted.
 std::vector<std::string> real_clips() {
   std::vector<std::string> out;
-  const fs::path dir = fs::path(SASL_SHARED_DIR) / "real";
+  const std::string dir = sasl_test::real_dir();
   std::error_code ec;
-  if (std::string(SASL_SHARED_DIR).empty() || !fs::is_directory(dir, ec)) return out;
+  if (dir.empty() || !fs::is_directory(dir, ec)) return out;
   for (const auto& e : fs::directory_iterator(dir)) {
     if (e.path().extension() != ".mp4") continue;
     try {
@@ -88,7 +89,7 @@ std::string procedural_clip() {
   fs::create_directories(dir, ec);
   const std::string python = fs::exists("/usr/bin/python3") ? "/usr/bin/python3" : "python3";
   const fs::path tmp = dir / ("tmp_" + std::to_string(getpid()) + ".mp4");
-  const std::string cmd = python + " '" + std::string(SASL_SOURCE_DIR) + "/tools/make_procedural_clip.py' --out '" +
+  const std::string cmd = python + " '" + sasl_test::source_dir() + "/tools/make_procedural_clip.py' --out '" +
                           tmp.string() + "' --frames 48 --seed 7 --background textured --quiet > /dev/null 2>&1";
   if (std::system(cmd.c_str()) != 0 || !fs::exists(tmp, ec)) return "";
   fs::rename(tmp, clip, ec);
@@ -164,7 +165,10 @@ void compare_preset(const std::string& clip, Preset preset, const WristModel* mo
 // The real clips with one preset; at least 99.9% of their frames must get the plain path's cells.
 void real_clips_preset(Preset preset) {
   const std::vector<std::string> clips = real_clips();
-  if (clips.empty()) GTEST_SKIP() << "no real clips in " << SASL_SHARED_DIR << "/real";
+  if (clips.empty()) {
+    const std::string dir = sasl_test::real_dir();
+    GTEST_SKIP() << (dir.empty() ? sasl_test::real_missing("the real clips") : "no real clip readable in " + dir);
+  }
   if (!fs::exists(kModel)) GTEST_SKIP() << kModel << " not found";
   const WristModel model = WristModel::load(kModel);
   Tally all;

@@ -8,17 +8,16 @@
 // followed, where frames differ, by one line for each of the first ten of them (processed, motion
 // and cleaned pixel counts, CPU and GPU; which masks differ).
 //
-// Where /usr/share/opencv4 is missing, the face cascade is taken from the clips' folder too.
+// Where the installed face cascade is missing, the copy in $SASL_CUDA_CLIPS is used.
 //
 // Without a CUDA device (or in a build without CUDA) the GPU tests skip; CudaBackend.* checks the
 // backend is refused with a clear message then.
 //
-// Clips: tests/data/generated/{real,procedural}_*.y4m[.gz] (tools/make_cuda_test_data.sh writes
-// them; a GPU host may have no videoio, so the real .mp4 clips travel as .y4m), looked for under
-// $SASL_CUDA_CLIPS, ./tests/data/generated and the source tree ($SASL_SOURCE_DIR where set, else the
-// build's; test_paths.hpp); SASL_SHARED_DIR/real/*.mp4 where
-// OpenCV can read them and no .y4m of the same clip was found; and synthetic clips made here from
-// the astronaut photograph (SASL_ASTRONAUT_PNG, or tests/data/generated/astronaut.png).
+// Clips: {real,procedural}_*.y4m[.gz] in $SASL_CUDA_CLIPS (tools/gpu-host/make_data.sh writes
+// them, for a GPU host without videoio, where the real .mp4 clips travel as .y4m); the real clips
+// (sasl_test::real_dir()) where OpenCV can read them and no .y4m of the same clip was found; and
+// synthetic clips made here from the astronaut photograph (SASL_ASTRONAUT_PNG, or astronaut.png in
+// $SASL_CUDA_CLIPS).
 #include <gtest/gtest.h>
 #include <unistd.h>
 
@@ -78,9 +77,7 @@ bool ends_with(const std::string& s, const std::string& suffix) {
 
 std::vector<fs::path> data_dirs() {
   std::vector<fs::path> dirs;
-  if (const char* env = std::getenv("SASL_CUDA_CLIPS")) dirs.emplace_back(env);
-  dirs.emplace_back("tests/data/generated");
-  dirs.emplace_back(sasl_test::source_dir() + "/tests/data/generated");
+  if (!sasl_test::carried_dir().empty()) dirs.emplace_back(sasl_test::carried_dir());
   std::vector<fs::path> out;
   std::set<std::string> seen;
   for (const auto& d : dirs) {
@@ -154,16 +151,9 @@ std::vector<fs::path> generated_files(const std::string& prefix) {
   return out;
 }
 
-// The default cascade where Debian installs it, else a copy beside the clips (for a GPU host
-// without opencv-data): tools/make_cuda_test_data.sh copies it there.
-std::string cascade_file() {
-  const char* installed = "/usr/share/opencv4/haarcascades/haarcascade_frontalface_alt2.xml";
-  std::error_code ec;
-  if (fs::exists(installed, ec)) return "";  // the build's default
-  for (const auto& d : data_dirs())
-    if (fs::exists(d / "haarcascade_frontalface_alt2.xml", ec)) return (d / "haarcascade_frontalface_alt2.xml").string();
-  return "";
-}
+// The default cascade where Debian installs it, else the copy in $SASL_CUDA_CLIPS (a GPU host
+// without opencv-data; test_paths.hpp).
+std::string cascade_file() { return sasl_test::default_cascade(); }
 
 ExtractionParams with_cascade(ExtractionParams p) {
   if (p.cascade.empty()) p.cascade = cascade_file();
@@ -539,9 +529,8 @@ TEST(CudaEquivalence, CpuResultsDoNotDependOnStageImages) {
       clip.name = clip_name(f);
       clip.frames = read_clip(f);
     }
-  const fs::path mp4 = fs::path(SASL_SHARED_DIR) / "real" / "asl_soup_320x240.mp4";
-  std::error_code ec;
-  if (clip.frames.empty() && !std::string(SASL_SHARED_DIR).empty() && fs::exists(mp4, ec)) {
+  const std::string mp4 = sasl_test::real_clip("asl_soup_320x240.mp4");
+  if (clip.frames.empty() && !mp4.empty()) {
     try {
       clip.name = "asl_soup_320x240";
       clip.frames = read_clip(mp4);
@@ -715,9 +704,9 @@ TEST(CudaEquivalence, RealClipsEveryPreset) {
   std::vector<fs::path> files = generated_files("real_");
   std::set<std::string> have;
   for (const auto& f : files) have.insert(clip_name(f).substr(5));  // "real_" + stem
-  const fs::path shared = fs::path(SASL_SHARED_DIR) / "real";
+  const std::string shared = sasl_test::real_dir();
   std::error_code ec;
-  if (fs::is_directory(shared, ec)) {
+  if (!shared.empty() && fs::is_directory(shared, ec)) {
     std::vector<fs::path> mp4;
     for (const auto& e : fs::directory_iterator(shared))
       if (e.path().extension() == ".mp4" && !have.count(e.path().stem().string())) mp4.push_back(e.path());
@@ -739,8 +728,8 @@ TEST(CudaEquivalence, RealClipsEveryPreset) {
     compare_presets(clip, false);
   }
   if (clips == 0)
-    GTEST_SKIP() << "no real clip readable: run tools/make_cuda_test_data.sh and carry tests/data/generated, or set "
-                    "SASL_CUDA_CLIPS";
+    GTEST_SKIP() << "no real clip readable: " << sasl_test::real_missing("the real clips")
+                 << " (without videoio: .y4m copies in $SASL_CUDA_CLIPS, tools/gpu-host/make_data.sh)";
 }
 
 TEST(CudaEquivalence, GeneratedClipsEveryPreset) {
@@ -765,7 +754,7 @@ TEST(CudaEquivalence, GeneratedClipsEveryPreset) {
   } else {
     std::printf("[cuda-vs-cpu] astronaut.png not found: synthetic clips skipped\n");
   }
-  if (clips == 0) GTEST_SKIP() << "no generated clip: run tools/make_cuda_test_data.sh";
+  if (clips == 0) GTEST_SKIP() << "no procedural clip in $SASL_CUDA_CLIPS (tools/gpu-host/make_data.sh) and no astronaut.png";
 }
 
 // Switches the code paths the presets leave alone: no motion dilation, no alignment, a longer
@@ -803,7 +792,7 @@ TEST(CudaEquivalence, GpuFaceDetector) {
   std::vector<fs::path> files = generated_files("real_");
   const auto procedural = generated_files("procedural_");
   files.insert(files.end(), procedural.begin(), procedural.end());
-  if (files.empty()) GTEST_SKIP() << "no clips: run tools/make_cuda_test_data.sh";
+  if (files.empty()) GTEST_SKIP() << "no .y4m clips in $SASL_CUDA_CLIPS (tools/gpu-host/make_data.sh)";
   g_gpu_faces = true;
   for (const auto& f : files) {
     Clip clip;

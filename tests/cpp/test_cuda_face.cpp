@@ -6,8 +6,8 @@
 //
 // Frames: the astronaut photo (also pasted into webcam-sized frames), synthetic images, and frames
 // of the clips found by clip_dirs(): .mp4 through OpenCV's videoio, .y4m and .y4m.gz without it
-// (tools/make_cuda_test_data.sh makes those for a GPU host without videoio).
-#if __has_include("face_detect.hpp")  // built with CUDA (the header comes with sasl_cuda)
+// (tools/gpu-host/make_data.sh makes those for a GPU host without videoio).
+#ifdef SASL_HAVE_CUDA  // built with CUDA (face_detect.hpp comes with sasl_cuda)
 
 #include <gtest/gtest.h>
 
@@ -49,12 +49,15 @@ namespace {
 namespace fs = std::filesystem;
 using sasl::cuda::CascadeDetector;
 
+// An installed OpenCV cascade, else a copy in $SASL_CUDA_CLIPS (a GPU host without opencv-data).
 std::string cascade_path(const std::string& name) {
   for (const char* dir : {"/usr/share/opencv4/haarcascades/", "/usr/share/opencv/haarcascades/",
                           "/usr/local/share/opencv4/haarcascades/"}) {
     const std::string p = std::string(dir) + name;
     if (fs::exists(p)) return p;
   }
+  const std::string carried = sasl_test::carried_dir();
+  if (!carried.empty() && fs::exists(carried + "/" + name)) return carried + "/" + name;
   return "";
 }
 
@@ -65,16 +68,14 @@ struct Frame {
   cv::Mat grey;
 };
 
-// Where test clips may be: $SASL_FACE_CLIPS, $SASL_CUDA_CLIPS, tests/data/generated (what
-// tools/make_cuda_test_data.sh writes: the real clips as real_<name>.y4m.gz for machines without
-// videoio), the same under the source tree, and SASL_SHARED_DIR/real (the .mp4 originals).
+// Where test clips may be: $SASL_FACE_CLIPS, $SASL_CUDA_CLIPS (tools/gpu-host/make_data.sh: the
+// real clips as real_<name>.y4m.gz for machines without videoio) and the real clips' folder
+// (sasl_test::real_dir(), the .mp4 originals).
 std::vector<fs::path> clip_dirs() {
   std::vector<fs::path> dirs;
   for (const char* env : {"SASL_FACE_CLIPS", "SASL_CUDA_CLIPS"})
     if (const char* v = std::getenv(env)) dirs.emplace_back(v);
-  dirs.emplace_back("tests/data/generated");
-  dirs.emplace_back(fs::path(sasl_test::source_dir()) / "tests" / "data" / "generated");
-  if (std::string(SASL_SHARED_DIR).size()) dirs.emplace_back(fs::path(SASL_SHARED_DIR) / "real");
+  if (!sasl_test::real_dir().empty()) dirs.emplace_back(sasl_test::real_dir());
   return dirs;
 }
 
@@ -471,4 +472,4 @@ TEST_F(CudaFaceGpu, FindsTheAstronaut) {
   EXPECT_LT(f.y + f.height / 2, 200);
 }
 
-#endif  // __has_include("face_detect.hpp")
+#endif  // SASL_HAVE_CUDA

@@ -33,7 +33,7 @@ bool gpu_available() { return cuda_built() && !cuda_devices().empty(); }
 // and skin, so that every stage runs.
 std::vector<cv::Mat> drifting_face_frames(int count) {
   cv::Mat photo = cv::imread(SASL_ASTRONAUT_PNG);
-  if (photo.empty()) photo = cv::imread(sasl_test::source_dir() + "/tests/data/generated/astronaut.png");
+  if (photo.empty() && !sasl_test::carried_dir().empty()) photo = cv::imread(sasl_test::carried_dir() + "/astronaut.png");
   std::vector<cv::Mat> frames;
   if (photo.empty()) return frames;
   cv::Mat face;
@@ -49,10 +49,7 @@ std::vector<cv::Mat> drifting_face_frames(int count) {
   return frames;
 }
 
-std::string cascade_param() {
-  const std::string copy = sasl_test::source_dir() + "/tests/data/generated/haarcascade_frontalface_alt2.xml";
-  return std::filesystem::exists(SASL_TEST_CASCADE) ? std::string() : copy;
-}
+std::string cascade_param() { return sasl_test::default_cascade(); }
 
 void expect_same_features(const std::vector<FrameFeatures>& a, const std::vector<FrameFeatures>& b) {
   ASSERT_EQ(a.size(), b.size());

@@ -3,7 +3,7 @@
 //
 // CudaSvmHost.* need no GPU: the host reference (the same dense arithmetic as the kernels) must
 // equal libsvm bit for bit. CudaSvmGpu.* run the kernels and skip without a CUDA device.
-#if __has_include("svm_gpu.hpp")  // built with CUDA (the header comes with sasl_cuda)
+#ifdef SASL_HAVE_CUDA  // built with CUDA (svm_gpu.hpp comes with sasl_cuda)
 
 #include <gtest/gtest.h>
 #include <svm.h>
@@ -288,4 +288,4 @@ TEST_F(CudaSvmGpu, BundledDefaultModelMatchesLibsvm) {
   expect_gpu_matches_libsvm(model.left(), queries(9, 250, 44, 9), "default model, left wrist");
 }
 
-#endif  // __has_include("svm_gpu.hpp")
+#endif  // SASL_HAVE_CUDA

@@ -9,6 +9,7 @@
 #include "sasl/error.hpp"
 #include "sasl/params.hpp"
 #include "sasl/video.hpp"
+#include "test_paths.hpp"
 
 using namespace sasl;
 
@@ -25,7 +26,7 @@ std::string error_of(const std::function<void()>& fn) {
   return "";
 }
 
-const std::string kRealClip = std::string(SASL_SHARED_DIR) + "/real/sgbfss_signer_640x480.mp4";
+const std::string kRealClip = sasl_test::real_dir() + "/sgbfss_signer_640x480.mp4";
 
 bool exists(const std::string& p) { return std::ifstream(p).good(); }
 
@@ -123,7 +124,7 @@ TEST(Video, BadInputsGiveOneClearLine) {
 }
 
 TEST(Video, StreamingAndPreloadedGiveTheSameFeatures) {
-  if (!exists(kRealClip)) GTEST_SKIP() << kRealClip << " not found";
+  if (!exists(kRealClip)) GTEST_SKIP() << sasl_test::real_missing("sgbfss_signer_640x480.mp4");
   const auto p = ExtractionParams::for_preset(Preset::Default);
   AnalysisOptions streamed, preloaded;
   streamed.keep_features = preloaded.keep_features = true;
@@ -140,7 +141,7 @@ TEST(Video, StreamingAndPreloadedGiveTheSameFeatures) {
 }
 
 TEST(FaceDetection, RealClipFaceInAtLeast95PercentOfFrames) {
-  if (!exists(kRealClip)) GTEST_SKIP() << kRealClip << " not found";
+  if (!exists(kRealClip)) GTEST_SKIP() << sasl_test::real_missing("sgbfss_signer_640x480.mp4");
   for (Preset preset : {Preset::Mod, Preset::Default}) {
     const auto r = analyse_video(kRealClip, ExtractionParams::for_preset(preset), nullptr, {});
     EXPECT_GE(r.faces_found(), 0.95 * r.frames.size()) << preset_name(preset);
@@ -148,7 +149,7 @@ TEST(FaceDetection, RealClipFaceInAtLeast95PercentOfFrames) {
 }
 
 TEST(RealFootage, DefaultPresetLeavesMovingSkinWhereModDoesNot) {
-  if (!exists(kRealClip)) GTEST_SKIP() << kRealClip << " not found";
+  if (!exists(kRealClip)) GTEST_SKIP() << sasl_test::real_missing("sgbfss_signer_640x480.mp4");
   auto nonempty_share = [](const AnalysisResult& r) {
     int processed = 0, nonempty = 0;
     for (const auto& f : r.frames) {
@@ -162,8 +163,6 @@ TEST(RealFootage, DefaultPresetLeavesMovingSkinWhereModDoesNot) {
   EXPECT_GE(def, 0.90);
   EXPECT_LT(mod, 0.5);  // the thesis's literal defaults remove almost everything on this footage
 }
-
-#include "test_paths.hpp"
 
 TEST(LeadIn, FirstFramesDifferencedForwardTheRestUnchanged) {
   const std::string clip = sasl_test::source_dir() + "/examples/demo_signer.mp4";

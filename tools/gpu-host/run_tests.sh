@@ -1,10 +1,10 @@
 #!/bin/bash
-# Runs the CUDA backend's checks with binaries built elsewhere (it builds nothing): for a GPU host
-# without Debian's OpenCV, where the build folder, tests/data/generated
-# (tools/make_cuda_test_data.sh) and a folder of the OpenCV/libsvm shared libraries are carried and
-# LD_LIBRARY_PATH points at the latter.
+# Runs the CUDA backend's checks on a GPU host without Debian's OpenCV, with binaries built on a
+# Debian machine (it builds nothing; tools/gpu-host/README.md). Needs the checkout with build/bin,
+# models/, tools/gpu-host/data (make_data.sh) and a folder of the libraries (build_libs.sh) that
+# LD_LIBRARY_PATH points at.
 #
-#   LD_LIBRARY_PATH=$PWD/.carry/lib tools/run_cuda_tests.sh [BUILD_DIR] [--sanitize] [--gpu-faces]
+#   LD_LIBRARY_PATH=$PWD/tools/gpu-host/lib tools/gpu-host/run_tests.sh [BUILD_DIR] [--sanitize] [--gpu-faces]
 #
 # 1. `sasl info` (backends, devices);
 # 2. the GoogleTest CUDA tests (CudaBackend, CudaKernels, CudaReference, CudaEquivalence,
@@ -18,11 +18,14 @@
 #    a short end-to-end test (a few minutes);
 # with --gpu-faces, also CudaEquivalence.GpuFaceDetector: the whole pipeline with the GPU cascade
 # (cuda/face_detect.cu, CudaOptions::gpu_faces) against the CPU.
-# Logs go to $OUT (or /tmp/sasl_cuda_tests). Exit status: 0 when everything passed.
-# SASL_SOURCE_DIR is exported as this checkout, so the test binary finds models/ and
-# tests/data/generated here rather than under the folder it was built in.
+#
+# The test binary finds models/ through SASL_SOURCE_DIR (this checkout) and the clips, the cascade
+# and the photograph through SASL_CUDA_CLIPS (default tools/gpu-host/data); where the installed
+# cascade is missing, the tests and the sasl commands here take that folder's copy. Logs go to
+# $LOGS (default tools/gpu-host/logs). Exit status: 0 when everything passed.
 set -uo pipefail
-cd "$(dirname "$0")/.."
+here=$(cd "$(dirname "$0")" && pwd)
+cd "$here/../.."
 export SASL_SOURCE_DIR=$PWD
 build=build
 sanitize=0
@@ -39,18 +42,13 @@ for a in "$@"; do
   esac
 done
 bin=$build/bin
-data=tests/data/generated
-logs=${OUT:-/tmp/sasl_cuda_tests}
+data=${SASL_CUDA_CLIPS:-$here/data}
+export SASL_CUDA_CLIPS=$data
+logs=${LOGS:-$here/logs}
 mkdir -p "$logs"
 status=0
 cascade=()
 system_cascade=/usr/share/opencv4/haarcascades/haarcascade_frontalface_alt2.xml
-if [ ! -f "$system_cascade" ] && [ -f "$data/haarcascade_frontalface_alt2.xml" ]; then
-  # On a GPU host without Debian's opencv-data, the tests that use the built-in default cascade
-  # (BatchCuda, CudaFaceGpu) find it where Debian puts it when this user may write there.
-  mkdir -p "$(dirname "$system_cascade")" 2> /dev/null && cp "$data/haarcascade_frontalface_alt2.xml" "$system_cascade" 2> /dev/null ||
-    echo "note: $system_cascade missing and not writable: the tests that need it skip or fail"
-fi
 [ -f "$system_cascade" ] || cascade=(--set "cascade=$data/haarcascade_frontalface_alt2.xml")
 
 echo "== sasl info"
@@ -72,9 +70,9 @@ if ! "$bin/sasl" info | grep -q '^backends:.*cuda'; then
   echo "no usable CUDA device: skipped"
   status=1
 else
-  tmp=$(mktemp -d)
+  tmp=$(mktemp -d "$here/tmp.XXXXXX")
   for gz in "$data"/real_*.y4m.gz; do
-    [ -e "$gz" ] || { echo "no $data/real_*.y4m.gz (tools/make_cuda_test_data.sh)"; status=1; break; }
+    [ -e "$gz" ] || { echo "no $data/real_*.y4m.gz (tools/gpu-host/make_data.sh)"; status=1; break; }
     clip=$(basename "$gz" .y4m.gz)
     gunzip -c "$gz" > "$tmp/$clip.y4m"
     for preset in default mod orig; do

@@ -1,18 +1,20 @@
 #!/bin/bash
-# The CUDA benchmark run on a GPU host (binaries built elsewhere; see docs/benchmarks.md, "CUDA on
-# a GPU host"): CPU and CUDA in the same run, every preset, preload (throughput
-# batches), stream, and latency mode (--batch 1), on the real clips and a generated clip as .y4m.
-#   LD_LIBRARY_PATH=$PWD/.carry/lib tools/gpu_bench.sh [BUILD_DIR] [MODEL]
-# Writes the tables to stdout and JSON to $OUT (or /tmp/sasl_gpu_bench).
+# The CUDA benchmark on a GPU host without Debian's OpenCV, with binaries built on a Debian machine
+# (tools/gpu-host/README.md; figures in docs/benchmarks.md, "CUDA on a GPU host"): CPU and CUDA in
+# the same run, every preset, preload (throughput batches), stream, and latency mode (--batch 1),
+# on the SGB-FSS real clip and a procedural clip as .y4m.
+#   LD_LIBRARY_PATH=$PWD/tools/gpu-host/lib tools/gpu-host/bench.sh [BUILD_DIR] [MODEL]
+# Writes the tables to stdout and JSON to $LOGS (default tools/gpu-host/logs/bench).
 set -uo pipefail
-cd "$(dirname "$0")/.."
+here=$(cd "$(dirname "$0")" && pwd)
+cd "$here/../.."
 build=${1:-build}
 model=${2:-models/default.saslmodel}
-out=${OUT:-/tmp/sasl_gpu_bench}
+out=${LOGS:-$here/logs/bench}
 mkdir -p "$out"
-data=tests/data/generated
+data=${SASL_CUDA_CLIPS:-$here/data}
 C=(--set "cascade=$data/haarcascade_frontalface_alt2.xml")
-tmp=$(mktemp -d)
+tmp=$(mktemp -d "$here/tmp.XXXXXX")
 trap 'rm -rf "$tmp"' EXIT
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader
 "$build/bin/sasl" info

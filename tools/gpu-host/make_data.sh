@@ -1,26 +1,28 @@
 #!/bin/sh
-# Writes the clips the CUDA equivalence test (tests/cpp/test_cuda_equivalence.cpp) reads, for a GPU
-# host without OpenCV's videoio: the real clips as gzip-compressed C444 .y4m, two procedural
-# clips, the astronaut photograph the test builds synthetic clips from, and the face cascade.
+# Writes the files the CUDA tests and benchmarks read on a GPU host without Debian's OpenCV (no
+# videoio, no opencv-data): the real clips as gzip-compressed C444 .y4m, two procedural clips, the
+# astronaut photograph the tests build synthetic clips from (PNG, and PPM for the stand-in
+# imgcodecs), and the face cascade. Run it on the Debian machine that built the binaries.
 #
-#   tools/make_cuda_test_data.sh [OUT_DIR]     (default tests/data/generated, which git ignores)
+#   tools/gpu-host/make_data.sh [OUT_DIR]     (default tools/gpu-host/data, which git ignores)
 #
 # SASL_SHARED_DIR (default ../shared beside the checkout) is where real/*.mp4 are. About 27 MiB in
-# all; copy OUT_DIR to the GPU host, or point SASL_CUDA_CLIPS at it there.
+# all. The tests read the folder named by SASL_CUDA_CLIPS (run_tests.sh sets it to this one).
 set -eu
-cd "$(dirname "$0")/.."
-out=${1:-tests/data/generated}
+here=$(cd "$(dirname "$0")" && pwd)
+cd "$here/../.."
+out=${1:-$here/data}
 shared=${SASL_SHARED_DIR:-../shared}
 py=/usr/bin/python3
 mkdir -p "$out"
 
 for clip in "$shared"/real/*.mp4; do
-  [ -e "$clip" ] || { echo "make_cuda_test_data: no clips in $shared/real" >&2; break; }
+  [ -e "$clip" ] || { echo "make_data: no clips in $shared/real" >&2; break; }
   stem=$(basename "$clip" .mp4)
   $py tools/make_y4m.py "$clip" --out "$out/real_$stem.y4m.gz"
 done
 
-tmp=$(mktemp -d)
+tmp=$(mktemp -d "$here/tmp.XXXXXX")
 trap 'rm -rf "$tmp"' EXIT
 # Two procedural clips (sensor noise keeps them from compressing much: kept short).
 $py tools/make_procedural_clip.py --quiet --seed 1 --frames 20 --y4m "$tmp/p1.y4m"
@@ -39,7 +41,7 @@ done
 for photo in /usr/lib/python3/dist-packages/skimage/data/astronaut.png /usr/share/skimage/data/astronaut.png; do
   if [ -f "$photo" ]; then cp "$photo" "$out/astronaut.png"; break; fi
 done
-# The same photograph as binary PPM: the stand-in imgcodecs (tools/gpu_stubs) reads only that.
+# The same photograph as binary PPM: the stand-in imgcodecs (stubs/) reads only that.
 [ -f "$out/astronaut.png" ] && $py -c 'import cv2, sys; cv2.imwrite(sys.argv[2], cv2.imread(sys.argv[1]))' \
     "$out/astronaut.png" "$out/astronaut.ppm"
 ls -l "$out"

@@ -1,7 +1,7 @@
-// Stand-in for libopencv_videoio.so.406 on a GPU host, which has no Debian OpenCV and whose
-// carry limit (64 MB) cannot take videoio's FFmpeg/GStreamer closure. Every capture fails to open,
-// so sasl reads .y4m there (its own reader) and says "not a video file OpenCV can open" otherwise.
-// Never installed or used on a real Debian machine.
+// Stand-in for libopencv_videoio.so.406 on a GPU host without Debian's OpenCV (tools/gpu-host),
+// so that the binaries load without videoio's FFmpeg/GStreamer closure. Every capture fails to
+// open: sasl reads .y4m there (its own reader) and says "not a video file OpenCV can open" otherwise.
+// Never installed or used on a Debian machine.
 #include <opencv2/videoio.hpp>
 
 namespace cv {

@@ -1,8 +1,8 @@
-// Stand-in for libopencv_imgcodecs.so.406 on a GPU host without Debian's OpenCV (the real one's
-// closure, GDAL included, is 180 MB). Reading knows one format: binary PPM (P6, 8-bit), read for a
-// .ppm path or, for any other path, from the .ppm of the same name beside it
-// (tools/make_cuda_test_data.sh writes astronaut.ppm beside astronaut.png), so tests that build
-// clips from a photograph run there too.
+// Stand-in for libopencv_imgcodecs.so.406 on a GPU host without Debian's OpenCV (tools/gpu-host),
+// so that the binaries load without imgcodecs' closure (GDAL and more). Reading knows one format:
+// binary PPM (P6, 8-bit), read for a .ppm path or, for any other path, from the .ppm of the same
+// name beside it (tools/gpu-host/make_data.sh writes astronaut.ppm beside astronaut.png), so tests
+// that build clips from a photograph run there too.
 // Anything else gives an empty image (those tests skip); writing fails.
 #include <cstdio>
 #include <string>

@@ -1,16 +1,18 @@
 #!/bin/bash
 # Scaling figures: `sasl batch` over many videos against the number of GPUs (1, 2, 4, 8 where the
-# host has them) and workers per GPU, on a GPU host with binaries built elsewhere.
-#   LD_LIBRARY_PATH=$PWD/.carry/lib tools/gpu_batch_bench.sh [BUILD_DIR] [COPIES]
-# Inputs: the real clips as .y4m (tests/data/generated/real_*.y4m.gz, inflated once), each linked
+# host has them) and workers per GPU, on a GPU host without Debian's OpenCV, with binaries built on
+# a Debian machine (tools/gpu-host/README.md).
+#   LD_LIBRARY_PATH=$PWD/tools/gpu-host/lib tools/gpu-host/batch_bench.sh [BUILD_DIR] [COPIES]
+# Inputs: the real clips as .y4m (tools/gpu-host/data/real_*.y4m.gz, inflated once), each linked
 # COPIES times (default 8) under its own name, so the batch holds 3 x COPIES videos. Prints one line
 # per run and a table: frames/s and the scaling efficiency (fps / (GPUs x the one-GPU fps)).
 set -uo pipefail
-cd "$(dirname "$0")/.."
+here=$(cd "$(dirname "$0")" && pwd)
+cd "$here/../.."
 build=${1:-build}
 copies=${2:-8}
-data=tests/data/generated
-tmp=$(mktemp -d)
+data=${SASL_CUDA_CLIPS:-$here/data}
+tmp=$(mktemp -d "$here/tmp.XXXXXX")
 trap 'rm -rf "$tmp"' EXIT
 C=(--set "cascade=$data/haarcascade_frontalface_alt2.xml")
 videos=()
