@@ -19,7 +19,9 @@ if(SASL_ASTRONAUT_PNG_FILE)
 endif()
 
 # The project's shared folder (design notes, the real clips in real/): beside the checkout or inside
-# it. Tests that need its files skip when they are missing.
+# it. Tests that need its files skip when they are missing; at run time $SASL_SHARED_DIR, when set,
+# takes this one's place (sasl_test::real_dir(), cpp/test_paths.hpp; the Python tests read the same
+# variable).
 set(SASL_SHARED_DIR "" CACHE PATH "Folder holding real/ (the sample clips); empty = look beside the source")
 set(SASL_SHARED "${SASL_SHARED_DIR}")
 if(NOT SASL_SHARED)
@@ -43,7 +45,7 @@ set_source_files_properties(${CMAKE_CURRENT_SOURCE_DIR}/cpp/test_cuda_reference.
 if(SASL_HAVE_CUDA)
   target_compile_definitions(sasl_unit_tests PRIVATE SASL_HAVE_CUDA=1)
 endif()
-# Test clips may come gzip-compressed (.y4m.gz, see tools/make_cuda_test_data.sh).
+# Test clips may come gzip-compressed (.y4m.gz, see tools/gpu-host/make_data.sh).
 find_package(ZLIB)
 if(ZLIB_FOUND)
   target_compile_definitions(sasl_unit_tests PRIVATE SASL_HAVE_ZLIB=1)
@@ -64,3 +66,5 @@ if(SASL_SANITIZE)
 else()
   gtest_discover_tests(sasl_unit_tests DISCOVERY_TIMEOUT 60)
 endif()
+# CTest labels (unit, cuda, model, real), given by name once the tests are discovered.
+set_property(DIRECTORY APPEND PROPERTY TEST_INCLUDE_FILES ${CMAKE_CURRENT_SOURCE_DIR}/ctest_labels.cmake)

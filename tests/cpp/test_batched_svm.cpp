@@ -2,7 +2,8 @@
 // / svm_predict_probability: cells identical on every row, decision values within the bound the
 // batched SVM proves for them, probabilities to rounding, and the shared port of libsvm's vote and
 // probabilities (svm_ovo.hpp) bit for bit on libsvm's decision values; and the bundled default
-// model on the features of a real clip, with a speed comparison. Prints one line per model:
+// model on the features of a real clip (its speed against libsvm: the Bench test and `sasl bench
+// --model M`). Prints one line per model:
 //
 //   [batched svm] WHAT: K classes, L SVs, N rows: cells a/N (with probabilities b/N) equal libsvm's,
 //   handed to libsvm c (d), fast path alone e/N, max |dec diff| f (max diff/bound g), max |p diff| h
@@ -125,11 +126,6 @@ std::vector<float> clip_features(const std::string& path, const sasl::WristModel
   return rows;
 }
 
-double median(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  return v[v.size() / 2];
-}
-
 }  // namespace
 
 TEST(BatchedSvm, MultiClassWithProbabilitiesMatchesLibsvm) {
@@ -178,7 +174,7 @@ TEST(BatchedSvm, ModelsReadFromTextMatchLibsvm) {
   svm_free_and_destroy_model(&loaded);
 }
 
-TEST(BatchedSvm, BundledDefaultModelOnARealClipMatchesLibsvmAndIsFaster) {
+TEST(BatchedSvm, BundledDefaultModelOnARealClipMatchesLibsvm) {
   // models/default.saslmodel: both wrists, about 40 classes and 1,800 support vectors each; the
   // processed frames of a real clip (the SGB-FSS one: 119 frames) and synthetic rows.
   const std::string path = sasl_test::source_dir() + "/models/default.saslmodel";
@@ -186,19 +182,14 @@ TEST(BatchedSvm, BundledDefaultModelOnARealClipMatchesLibsvmAndIsFaster) {
   const sasl::WristModel model = sasl::WristModel::load(path);
   ASSERT_EQ(model.feature_size(), kDim);
   std::vector<float> rows = queries(9, 60, 41, 9);
-  const fs::path clip = fs::path(SASL_SHARED_DIR) / "real" / "sgbfss_signer_640x480.mp4";
-  int real = 0;
-  if (!std::string(SASL_SHARED_DIR).empty() && fs::exists(clip)) {
-    const std::vector<float> f = clip_features(clip.string(), model);
-    real = static_cast<int>(f.size() / kDim);
+  const std::string clip = sasl_test::real_clip("sgbfss_signer_640x480.mp4");
+  if (!clip.empty()) {  // without it, the synthetic rows alone
+    const std::vector<float> f = clip_features(clip, model);
     rows.insert(rows.begin(), f.begin(), f.end());
   }
   compare_with_libsvm(model.right(), rows, "default model, right wrist");
   compare_with_libsvm(model.left(), rows, "default model, left wrist");
 
-  // Speed on the real frames (else the synthetic rows), both wrists with probabilities, frame by
-  // frame as `sasl predict` runs: the batched classifier against libsvm, median of 5 runs each.
-  const int n = real > 0 ? real : static_cast<int>(rows.size() / kDim);
   auto ours = sasl::make_cpu_classifier(model), theirs = sasl::make_libsvm_classifier(model);
 
   // The classifier (both wrists' support vectors stored once, rows in blocks): rows one at a time,
@@ -224,22 +215,6 @@ TEST(BatchedSvm, BundledDefaultModelOnARealClipMatchesLibsvmAndIsFaster) {
       }
     }
   }
-  auto time_per_frame = [&](sasl::Classifier& c) {
-    std::vector<double> runs;
-    for (int k = 0; k < 5; ++k) {
-      const auto t0 = std::chrono::steady_clock::now();
-      for (int r = 0; r < n; ++r) (void)c.predict(rows.data() + static_cast<size_t>(r) * kDim, 1, true);
-      runs.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() / n);
-    }
-    return median(runs);
-  };
-  const double t_libsvm = time_per_frame(*theirs), t_ours = time_per_frame(*ours);
-  std::printf("[batched svm] default model, %d %s rows, both wrists with probabilities, per frame: libsvm %.3f ms, "
-              "batched %.3f ms, %.1fx\n",
-              n, real > 0 ? "real-clip" : "synthetic", t_libsvm * 1e3, t_ours * 1e3, t_libsvm / t_ours);
-#ifndef SASL_SANITIZE_BUILD  // under ASan our code is instrumented and Debian's libsvm is not: no race to judge
-  EXPECT_LT(t_ours, t_libsvm);
-#endif
 }
 
 TEST(BatchedSvm, SameAnswersFromSeveralThreads) {

@@ -21,7 +21,7 @@ namespace fs = std::filesystem;
 namespace {
 
 const std::string kModel = sasl_test::source_dir() + "/models/default.saslmodel";
-const std::string kSmallClip = std::string(SASL_SHARED_DIR) + "/real/asl_soup_320x240.mp4";
+const std::string kSmallClip = sasl_test::real_dir() + "/asl_soup_320x240.mp4";
 
 // The clip when OpenCV can read it here (a GPU host may have no videoio).
 bool readable(const std::string& path) {
@@ -33,8 +33,10 @@ bool readable(const std::string& path) {
   }
 }
 
-#define NEEDS_CLIP_AND_MODEL()                                                                   \
-  if (!readable(kSmallClip)) GTEST_SKIP() << kSmallClip << " not readable here";                \
+#define NEEDS_CLIP_AND_MODEL()                                                                       \
+  if (sasl_test::real_clip("asl_soup_320x240.mp4").empty())                                         \
+    GTEST_SKIP() << sasl_test::real_missing("asl_soup_320x240.mp4");                                \
+  if (!readable(kSmallClip)) GTEST_SKIP() << kSmallClip << " not readable here";                    \
   if (!fs::exists(kModel)) GTEST_SKIP() << kModel << " not found"
 
 }  // namespace
@@ -137,6 +139,16 @@ TEST(Bench, ReportsEveryStageAndTheMachine) {
       EXPECT_GT(s.fps(), 0) << s.key;
       if (!s.compared_with.empty()) EXPECT_EQ(s.equal, s.frames) << s.key;  // the CPU path is libsvm's
     }
+    // The batched SVM's speed against libsvm's, printed (a figure, not a pass/fail condition).
+    auto fps = [&r](const std::string& key) {
+      for (const SvmPathRate& s : r.svm)
+        if (s.key == key) return s.fps();
+      return 0.0;
+    };
+    std::printf("[bench svm] %s, %d frames, both wrists per frame: cells only x%.2f libsvm's speed, with "
+                "probabilities x%.2f\n",
+                r.preset.c_str(), r.processed, fps("ours_cells") / fps("libsvm_predict"),
+                fps("ours_probability") / fps("libsvm_probability"));
   }
   // The baseline: each preset again through the plain per-frame pipeline, with the same answers.
   ASSERT_EQ(rep.plain_runs.size(), 2u);

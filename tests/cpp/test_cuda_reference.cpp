@@ -21,6 +21,7 @@
 #include "sasl/params.hpp"
 #include "sasl/stages.hpp"
 #include "sasl/video.hpp"
+#include "test_paths.hpp"
 
 using namespace sasl;
 
@@ -196,13 +197,14 @@ TEST(CudaReference, Mog2PortMatchesOpenCv) {
   expect_same_masks(synthetic_frames({96, 72}, 60, 1), 500, 16, "synthetic 96x72");
   expect_same_masks(synthetic_frames({64, 48}, 80, 2), 10, 16, "synthetic 64x48");
   expect_same_masks(synthetic_frames({80, 60}, 40, 3), 3, 25, "synthetic 80x60");
+}
+
+TEST(CudaReference, Mog2PortMatchesOpenCvOnARealClip) {
   // Real footage, as the `orig` preset runs it (history 500, threshold 16).
-  const std::string clip = std::string(SASL_SHARED_DIR) + "/real/asl_soup_320x240.mp4";
+  const std::string clip = sasl_test::real_clip("asl_soup_320x240.mp4");
+  if (clip.empty()) GTEST_SKIP() << sasl_test::real_missing("asl_soup_320x240.mp4");
   const auto frames = clip_frames(clip, 41);
-  if (frames.empty()) {
-    std::printf("[mog2 port] %s not readable here: real-footage part skipped\n", clip.c_str());
-    return;
-  }
+  if (frames.empty()) GTEST_SKIP() << clip << " not readable here (OpenCV without videoio)";
   expect_same_masks(frames, 500, 16, "asl_soup_320x240");
 }
 

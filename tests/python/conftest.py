@@ -1,4 +1,5 @@
-"""Shared fixtures: where the build, the CLI, the module, the real clips and generated clips are."""
+"""Shared fixtures: where the build, the CLI, the module, the real clips and generated clips are;
+the `blender` marker on every test of test_blender.py (markers: pytest.ini)."""
 import gzip
 import os
 import pathlib
@@ -9,7 +10,11 @@ import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 BUILD = pathlib.Path(os.environ.get("SASL_BUILD_DIR", ROOT / "build"))
-SHARED = pathlib.Path(os.environ.get("SASL_SHARED_DIR", ROOT.parent / "shared"))
+# The project's shared folder; its real/ holds the real signer clips (and real/labels/ their labels).
+# $SASL_SHARED_DIR, default ../shared beside the checkout. The C++ tests read the same variable
+# (tests/cpp/test_paths.hpp).
+SHARED = pathlib.Path(os.environ.get("SASL_SHARED_DIR") or ROOT.parent / "shared")
+REAL = SHARED / "real"
 SASL = BUILD / "bin" / "sasl"
 PYTHON_DIR = BUILD / "python"
 GENERATOR = ROOT / "tools" / "make_procedural_clip.py"
@@ -23,11 +28,24 @@ def model_text(path):
     return gzip.decompress(data) if data[:2] == b"\x1f\x8b" else data
 
 
+def real_missing(*names):
+    """Why a test that needs these files of the real-clip folder skips."""
+    return f"{', '.join(names)} not found in {REAL} (the real clips: $SASL_SHARED_DIR/real, default ../shared/real)"
+
+
 def real_clip(name):
-    path = SHARED / "real" / name
+    """A file of the real-clip folder; the calling test skips, saying where it looked, when it is missing."""
+    path = REAL / name
     if not path.exists():
-        pytest.skip(f"{path} not found")
+        pytest.skip(real_missing(name))
     return path
+
+
+def pytest_collection_modifyitems(config, items):
+    # The Blender tier: test_blender.py runs the scripts of tests/blender under `blender -b`.
+    for item in items:
+        if item.path.name == "test_blender.py":
+            item.add_marker(pytest.mark.blender)
 
 
 @pytest.fixture(scope="session")

@@ -791,6 +791,7 @@ def test_interrupted_predict_and_train_leave_the_earlier_output(sasl_bin, media,
 
 # -------------------------------------------------------------------------------- headless batch
 
+@pytest.mark.blender
 def test_headless_batch_names_the_bad_video_and_finishes_the_others(media, tmp_path):
     if not shutil.which("blender"):
         pytest.fail("blender not installed (the README's test command installs it)")

@@ -52,9 +52,8 @@ def test_cli_batch_refuses_bad_device_lists_and_clashing_names(tmp_path, sasl_bi
     assert not (tmp_path / "o").exists()  # refused before any work
 
 
+@pytest.mark.blender
 def test_headless_devices_batch_matches_the_one_by_one_run(tmp_path):
-    if not (ROOT / "avatar" / "build_avatar.py").exists():
-        pytest.skip("avatar/build_avatar.py not written yet")
     videos = [real_clip(c) for c in CLIPS[:2]]
     bad = tmp_path / "bad.mp4"
     bad.write_text("not a video\n")

@@ -70,8 +70,6 @@ def processed_frames(csv_path):
 
 
 def test_headless_batch_goes_on_past_a_broken_video(tmp_path):
-    if not (ROOT / "avatar" / "build_avatar.py").exists():
-        pytest.skip("avatar/build_avatar.py not written yet (headless.py builds our avatar)")
     good = real_clip(SHORT_CLIP)
     bad = tmp_path / "bad.mp4"
     bad.write_text("this is a text file, not a video\n")
@@ -155,8 +153,6 @@ def test_headless_outputs_survive_failed_runs_and_play_without_python(tmp_path, 
     writes plays with auto-run off (no Python drivers or text blocks); a later run of the same video
     that fails after the analysis (ffmpeg fails in --render) or in it (a broken file) leaves the earlier
     .blend and .csv untouched, with no part files left; a bad --out or a missing ffmpeg is one line."""
-    if not (ROOT / "avatar" / "build_avatar.py").exists():
-        pytest.skip("avatar/build_avatar.py not written yet (headless.py builds our avatar)")
     ffmpeg = shutil.which("ffmpeg")
     if not ffmpeg:
         pytest.fail("ffmpeg not installed (the README's test command installs it)")
@@ -212,8 +208,6 @@ def test_headless_progress_lines_and_no_render_chatter(tmp_path):
     """A progress line per stage with percent, frames/s and time left (a line every few seconds when
     the output is not a terminal, the last one always), Blender's per-frame render lines and the
     hidden part file's name kept out, the summary line at the end."""
-    if not (ROOT / "avatar" / "build_avatar.py").exists():
-        pytest.skip("avatar/build_avatar.py not written yet")
     if not shutil.which("ffmpeg"):
         pytest.skip("ffmpeg not installed")
     demo = ROOT / "examples" / "demo_signer.mp4"
@@ -233,8 +227,6 @@ def test_headless_with_a_decoder(tmp_path):
     """headless.py --decoder viterbi: the CSV has the decoder's cells and the SVMs' own beside them, the
     same as `sasl predict --decoder viterbi`; one key per processed frame; bad decoder settings are one
     line and exit code 1 before any video."""
-    if not (ROOT / "avatar" / "build_avatar.py").exists():
-        pytest.skip("avatar/build_avatar.py not written yet (headless.py builds our avatar)")
     good = real_clip(SHORT_CLIP)
     out = tmp_path / "out"
     r, log = headless("animate", good, "--out", out, "--decoder", "viterbi", "--decoder-set", "prior_sigma=1.5")
@@ -261,8 +253,6 @@ def test_headless_with_a_decoder(tmp_path):
 def test_calibrate_to_one_signer_end_to_end(tmp_path):
     """Analyse, next frame to correct, targets onto the labelled hands, accept, undo, save and reopen,
     train the signer model, keys on its cells (tests/blender/test_calibrate.py)."""
-    if not (ROOT / "avatar" / "build_avatar.py").exists():
-        pytest.skip("avatar/build_avatar.py not written yet")
     demo = ROOT / "examples" / "demo_signer.mp4"
     out = run_blender(SCRIPTS / "test_calibrate.py", demo, demo.with_suffix(".csv"), tmp_path)
     assert "CALIBRATE OK" in out

@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from conftest import ROOT, SHARED, run_sasl
+from conftest import REAL, ROOT, real_clip, run_sasl
 
 DEMO = ROOT / "examples" / "demo_signer.mp4"
 DEMO_LABELS = ROOT / "examples" / "demo_signer.csv"
@@ -97,10 +97,8 @@ def test_cli_train_base_builds_a_signer_model_and_refuses_mismatches(core, tmp_p
 
 
 def test_simulated_user_table_on_a_real_clip(tmp_path):
-    real = SHARED / "real"
-    if not (real / "asl_soup_320x240.mp4").exists():
-        pytest.skip(f"{real} has no asl_soup_320x240.mp4")
-    r = subprocess.run([sys.executable, str(ROOT / "tools" / "calibrate_eval.py"), "--real", str(real), "--k", "2,4",
+    real_clip("asl_soup_320x240.mp4")
+    r = subprocess.run([sys.executable, str(ROOT / "tools" / "calibrate_eval.py"), "--real", str(REAL), "--k", "2,4",
                         "--clips", "asl_soup_320x240", "--report", str(tmp_path)], capture_output=True, text=True,
                        timeout=600)
     assert r.returncode == 0, r.stderr

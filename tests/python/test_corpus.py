@@ -47,6 +47,7 @@ def labels(stem):
         return list(csv.DictReader(fh))
 
 
+@pytest.mark.blender
 def test_files_exist_and_nothing_temporary_is_left(clip):
     out, stem = clip
     for ext in (".mp4", ".csv", ".json"):
@@ -58,6 +59,7 @@ def test_files_exist_and_nothing_temporary_is_left(clip):
     assert meta["split"] == "train"
 
 
+@pytest.mark.blender
 def test_one_label_row_per_frame_and_per_decoded_frame(clip):
     cv2 = pytest.importorskip("cv2")
     _, stem = clip
@@ -76,6 +78,7 @@ def test_one_label_row_per_frame_and_per_decoded_frame(clip):
     assert n == FRAMES
 
 
+@pytest.mark.blender
 def test_labels_are_inside_the_frame(clip):
     _, stem = clip
     for r in labels(stem):
@@ -85,6 +88,7 @@ def test_labels_are_inside_the_frame(clip):
         assert 0 <= x and 0 <= y and x + w <= WIDTH and y + h <= HEIGHT and w > 20 and h > 20, r
 
 
+@pytest.mark.blender
 def test_the_face_is_found_in_most_frames_where_the_label_says(clip):
     cv2 = pytest.importorskip("cv2")
     if not os.path.exists(CASCADE):
@@ -108,6 +112,7 @@ def test_the_face_is_found_in_most_frames_where_the_label_says(clip):
     assert near >= 0.9 * found
 
 
+@pytest.mark.blender
 def test_the_signers_right_wrist_is_on_the_images_left(clip):
     _, stem = clip
     rows = labels(stem)
@@ -118,6 +123,7 @@ def test_the_signers_right_wrist_is_on_the_images_left(clip):
     assert max(float(r["left_x"]) - float(r["right_x"]) for r in rows) > 0.4 * WIDTH
 
 
+@pytest.mark.blender
 def test_keeping_every_third_frame_gives_every_third_label_of_the_full_clip(clip, tmp_path):
     cv2 = pytest.importorskip("cv2")
     _, stem = clip
@@ -140,6 +146,7 @@ def test_keeping_every_third_frame_gives_every_third_label_of_the_full_clip(clip
     assert n == len(kept)
 
 
+@pytest.mark.blender
 def test_bad_arguments_give_one_line_and_exit_1(tmp_path):
     r = render(tmp_path / "x", "--subject", "nobody", "--sign", "Wide", "--seed", 1)
     assert r.returncode == 1
@@ -149,6 +156,7 @@ def test_bad_arguments_give_one_line_and_exit_1(tmp_path):
     assert not (tmp_path / "x").exists()
 
 
+@pytest.mark.blender
 def test_background_objects_stay_behind_the_body(tmp_path):
     """Every part of every clutter object lies behind the avatar's back, also for scenes whose drawn
     object would reach in front of the face (s11_Cracker_2's turned panel, s11_Away_1's rod) or whose
@@ -239,6 +247,7 @@ def test_one_handed_signs_move_the_right_hand_and_left_moves_the_left():
     assert travel(perf, 1) > 2.0 * travel(perf, 0)
 
 
+@pytest.mark.blender
 def test_the_real_look_frames_tighter_keeps_sleeves_long_and_the_head_larger(tmp_path):
     """--look real: the picture's bottom edge 2.5-3.5 detector-box widths below the face centre (the
     labelled face box stands in for the detector's: 1.2 x it), the head scaled up, and the sleeves to
@@ -294,6 +303,7 @@ def test_real_look_free_motion_stays_in_the_signing_space_clear_of_the_face():
     assert [a.at(t / 10.0) for t in range(50)] == [b.at(t / 10.0) for t in range(50)]
 
 
+@pytest.mark.blender
 def test_head_motion_scales_only_the_head(tmp_path):
     """--head-motion F: the head turns F / 0.3 times as far as the real look's default; the wrists, the
     framing and every other draw of the video stay the same; out-of-range scales are refused."""

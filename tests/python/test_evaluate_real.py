@@ -11,7 +11,7 @@ import sys
 import numpy as np
 import pytest
 
-from conftest import BUILD, ROOT, SHARED, make_clip
+from conftest import BUILD, REAL, ROOT, make_clip, real_missing
 
 sys.path.insert(0, str(ROOT / "tools"))
 import evaluate as ev  # noqa: E402
@@ -19,7 +19,6 @@ import real_eval as rv  # noqa: E402
 
 MODEL = ROOT / "models" / "default.saslmodel"
 TOOL = ROOT / "tools" / "evaluate.py"
-REAL = SHARED / "real"
 GATES = (25000, 30000, 20000, 35000)  # min_motion_pixels that leave frames unprocessed inside the clip
 
 
@@ -232,7 +231,7 @@ REAL_CLIPS = ("asl_soup_320x240", "sgbfss_signer_640x480")
 
 @pytest.mark.skipif(not all((REAL / f"{c}.mp4").is_file() and (REAL / "labels" / f"{c}.csv").is_file()
                             for c in REAL_CLIPS),
-                    reason=f"the real clips {', '.join(REAL_CLIPS)} with labels are not in {REAL} (SASL_SHARED_DIR/real)")
+                    reason=real_missing(*(f"{c}.mp4" for c in REAL_CLIPS), *(f"labels/{c}.csv" for c in REAL_CLIPS)))
 def test_real_clips(tmp_path):
     r = run_tool("--real", REAL, "--clips", ",".join(REAL_CLIPS), "--model", MODEL, "--jobs", "2",
                  "--report", tmp_path / "rep")

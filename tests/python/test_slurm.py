@@ -22,6 +22,8 @@ import pytest
 from conftest import ROOT, real_clip
 from test_blender import SCRIPTS, module_env, run_blender
 
+pytestmark = pytest.mark.slurm
+
 TOOL = ROOT / "tools" / "slurm_batch.py"
 CLIPS = ["asl_soup_320x240.mp4", "asl_football_640x360.mp4", "sgbfss_signer_640x480.mp4"]
 PROGRAMS = ["munged", "slurmctld", "slurmd", "sbatch", "squeue", "scontrol", "scancel", "sinfo"]
@@ -297,9 +299,10 @@ def read_report(out):
     return {row["stem"]: row for row in csv.DictReader(open(out / "report.csv"))}, (out / "report.txt").read_text()
 
 
+@pytest.mark.blender
+@pytest.mark.root
+@pytest.mark.slow
 def test_array_on_a_two_node_cluster_reports_failures_and_resumes(cluster, tmp_path):
-    if not (ROOT / "avatar" / "build_avatar.py").exists():
-        pytest.skip("avatar/build_avatar.py not written yet (headless.py builds our avatar)")
     soup, football, signer = (real_clip(c) for c in CLIPS)
     broken = tmp_path / "videos" / "broken.mp4"
     broken.parent.mkdir()
