@@ -44,9 +44,9 @@ inline std::string real_clip(const std::string& name) {
 
 inline std::string real_missing(const std::string& name) {
   const std::string dir = real_dir();
-  return dir.empty() ? "no real-clip folder (set SASL_SHARED_DIR to the folder holding real/, or configure with "
-                       "-DSASL_SHARED_DIR): " + name + " not found"
-                     : name + " not found in " + dir + " (SASL_SHARED_DIR/real)";
+  const std::string how = "set SASL_SHARED_DIR, or configure with -DSASL_SHARED_DIR, to the folder holding real/";
+  if (dir.empty()) return "no real-clip folder (" + how + "): " + name + " not found";
+  return name + " not found in " + dir + " (SASL_SHARED_DIR/real)";
 }
 
 inline std::string carried_dir() { return env_or_empty("SASL_CUDA_CLIPS"); }
