@@ -836,6 +836,7 @@ def peak_rss_mb(args, timeout=300):
     return int(rc), int(kb) / 1024.0
 
 
+@pytest.mark.slow
 def test_ten_minutes_take_no_more_memory_than_one(sasl_bin, media, tmp_path):
     """9000 frames (10 minutes at 15 frames/s, 320x240) against 900: memory must not grow with the video."""
     short, long = media.get("long_1min.mp4"), media.get("long_10min.mp4")
