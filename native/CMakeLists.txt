@@ -19,6 +19,7 @@ add_library(sasl_core STATIC
   src/decoder.cpp
   src/signer.cpp
   src/batch.cpp
+  src/live.cpp
   src/io.cpp
   src/bench.cpp
 )

@@ -50,7 +50,9 @@ set(_sasl_real_tests
   CudaReference.Mog2PortMatchesOpenCvOnARealClip
   Video.StreamingAndPreloadedGiveTheSameFeatures
   FaceDetection.RealClipFaceInAtLeast95PercentOfFrames
-  RealFootage.DefaultPresetLeavesMovingSkinWhereModDoesNot)
+  RealFootage.DefaultPresetLeavesMovingSkinWhereModDoesNot
+  LiveSession.StallingSourceKeepsTheLatestAnswerAndStopsWithoutWaitingForIt
+  LiveSession.RefusesAModelOfOtherFeatureSizes)
 
 foreach(_sasl_test IN LISTS sasl_unit_tests_TESTS)
   if(_sasl_test MATCHES "^(Cuda[A-Za-z]*|BatchCuda|Backends)\\.")

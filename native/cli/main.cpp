@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <csignal>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -15,6 +16,7 @@
 #include <set>
 #include <sstream>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include <opencv2/core/utils/logger.hpp>
@@ -25,6 +27,7 @@
 #include "sasl/error.hpp"
 #include "sasl/extract.hpp"
 #include "sasl/grid_search.hpp"
+#include "sasl/live.hpp"
 #include "sasl/model.hpp"
 #include "sasl/version.hpp"
 
@@ -56,6 +59,11 @@ commands:
   bench VIDEO...                 per-stage frames per second (thesis Table 5.3), end-to-end mean and
                                  minimum instantaneous frames per second and latency per video
                                  (Table 6.6), SVM prediction against libsvm's own path; --json FILE
+  live SOURCE --model MODEL      analyse a camera (index, e.g. 0), a stream URL or a video file
+                                 played at its own rate as the frames come; a line per second
+                                 (frames/s in and analysed, dropped, latency); --out PRED.csv
+                                 writes every analysed frame; --seconds N stops after N s; Ctrl-C
+                                 stops and writes what was analysed
   params [--preset P]            list every extraction parameter with its value, unit and help, then
                                  the decoder's
   info                           version, backends and CUDA devices
@@ -148,7 +156,8 @@ struct Args {
 };
 
 const std::vector<std::string> kFlags = {"--preload", "--stream", "--quiet", "--verbose", "--grid-search", "--no-probability",
-                                         "--no-baselines", "--no-search", "--mirror", "--compress", "--help"};
+                                         "--no-baselines", "--no-search", "--mirror", "--compress", "--help",
+                                         "--no-realtime"};
 
 Args parse_args(int argc, char** argv) {
   Args a;
@@ -573,6 +582,78 @@ int cmd_predict(const Args& a) {
   return 0;
 }
 
+volatile std::sig_atomic_t live_interrupted = 0;
+
+void write_live_csv(const std::string& path, const std::vector<LiveResult>& rows) {
+  write_atomically(path, [&](const std::string& tmp) {
+    FILE* f = std::fopen(tmp.c_str(), "w");
+    if (!f) throw Error("cannot write '" + tmp + "'");
+    std::fprintf(f, "frame,processed,face,right_cell,left_cell,right_conf,left_conf,latency_ms\n");
+    for (const LiveResult& r : rows)
+      std::fprintf(f, "%lld,%d,%d,%d,%d,%.4f,%.4f,%.2f\n", static_cast<long long>(r.frame), r.processed ? 1 : 0,
+                   r.face ? 1 : 0, r.right_cell, r.left_cell, r.right_conf, r.left_conf,
+                   1e3 * (r.result_time - r.capture_time));
+    if (std::fclose(f) != 0) throw Error("cannot write '" + tmp + "'");
+  });
+}
+
+int cmd_live(const Args& a) {
+  check_options(a, {"--model", "--out", "--preset", "--set", "--backend", "--quiet", "--seconds", "--no-realtime"});
+  if (a.positional.size() != 1) throw UsageError("sasl live needs exactly one SOURCE (camera index, URL or video file)");
+  if (!a.has("--model")) throw UsageError("sasl live needs --model MODEL");
+  const double limit = a.has("--seconds") ? parse_double("--seconds", a.get("--seconds")) : 0;
+  if (limit < 0) throw UsageError("--seconds needs a positive number");
+  const WristModel model = WristModel::load(a.get("--model"));
+  const ExtractionParams p = extraction_params(a, model.extraction);
+  LiveOptions o;
+  o.backend = a.get("--backend", "cpu");
+  o.realtime = !a.has("--no-realtime");
+  o.latency_window = 1 << 20;  // the whole take: the summary's figures are over every frame
+  live_interrupted = 0;
+  std::signal(SIGINT, [](int) { live_interrupted = 1; });
+  LiveSession live(a.positional[0], &model, p, o);
+  const bool quiet = a.has("--quiet");
+  if (!quiet)
+    std::printf("sasl live: %s, %dx%d at %.2f frames/s; Ctrl-C stops\n", a.positional[0].c_str(), live.width(),
+                live.height(), live.fps());
+  std::vector<LiveResult> rows;
+  LiveStats last{};
+  double next_line = 1.0;
+  for (;;) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    const LiveStats t = live.stats();
+    std::vector<LiveResult> more = live.take_results();
+    rows.insert(rows.end(), more.begin(), more.end());
+    const bool done = !t.running || live_interrupted || (limit > 0 && t.seconds >= limit);
+    if (!quiet && (t.seconds >= next_line || done)) {
+      const double dt = std::max(1e-9, t.seconds - last.seconds);
+      std::printf("%6.1f s: in %5.1f frames/s, analysed %5.1f frames/s, dropped %lld, latency median %.1f ms, "
+                  "99th %.1f ms\n", t.seconds, (t.captured - last.captured) / dt, (t.analysed - last.analysed) / dt,
+                  static_cast<long long>(t.dropped), t.latency_median_ms, t.latency_p99_ms);
+      std::fflush(stdout);
+      last = t;
+      next_line = std::floor(t.seconds) + 1.0;
+    }
+    if (done) break;
+  }
+  live.stop();
+  std::signal(SIGINT, SIG_DFL);
+  std::vector<LiveResult> more = live.take_results();
+  rows.insert(rows.end(), more.begin(), more.end());
+  const LiveStats t = live.stats();
+  if (a.has("--out")) write_live_csv(a.get("--out"), rows);
+  if (!quiet) {
+    std::printf("sasl live: %lld frames captured, %lld analysed (%lld processed), %lld dropped in %.1f s: "
+                "%.1f frames/s analysed; latency median %.1f ms, 99th percentile %.1f ms%s\n",
+                static_cast<long long>(t.captured), static_cast<long long>(t.analysed),
+                static_cast<long long>(t.processed), static_cast<long long>(t.dropped), t.seconds, t.analysed_fps,
+                t.latency_median_ms, t.latency_p99_ms, t.ended ? "; the source ended" : "");
+    if (a.has("--out")) std::printf("  wrote %s\n", a.get("--out").c_str());
+  }
+  if (!t.error.empty()) throw Error(t.error);
+  return 0;
+}
+
 int cmd_batch(const Args& a) {
   check_options(a, {"--model", "--out-dir", "--preset", "--set", "--devices", "--jobs", "--quiet", "--decoder",
                     "--decoder-set"});
@@ -776,6 +857,7 @@ int main(int argc, char** argv) {
     if (a.command == "predict") return cmd_predict(a);
     if (a.command == "bench") return cmd_bench(a);
     if (a.command == "batch") return cmd_batch(a);
+    if (a.command == "live") return cmd_live(a);
     if (a.command == "params") return cmd_params(a);
     if (a.command == "info") return cmd_info(a);
     throw UsageError("unknown command '" + a.command + "' (try sasl --help)");

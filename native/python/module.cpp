@@ -8,6 +8,7 @@
 #include <opencv2/core/utils/logger.hpp>
 
 #include "sasl/analysis.hpp"
+#include "sasl/live.hpp"
 #include "sasl/batch.hpp"
 #include "sasl/error.hpp"
 #include "sasl/extract.hpp"
@@ -288,6 +289,67 @@ PYBIND11_MODULE(_core, m) {
       .def_property_readonly("support_vectors", [](const WristModel& w) {
         return py::make_tuple(w.support_vectors_right(), w.support_vectors_left());
       });
+
+  m.def("steady_seconds", &steady_seconds,
+        "The clock of a live result's capture_time and result_time, seconds (the same as time.monotonic())");
+  auto live_result = [](const LiveResult& r) {
+    py::dict d;
+    d["sequence"] = r.sequence, d["frame"] = r.frame, d["capture_time"] = r.capture_time;
+    d["result_time"] = r.result_time, d["processed"] = r.processed, d["face"] = r.face;
+    d["right_cell"] = r.right_cell, d["left_cell"] = r.left_cell;
+    d["right_conf"] = r.right_conf, d["left_conf"] = r.left_conf;
+    return d;
+  };
+  py::class_<LiveSession>(m, "LiveSession",
+                          "Live analysis of a camera (index), stream URL or video file played at its own rate, "
+                          "on threads of its own: latest() hands out the newest answer without waiting")
+      .def(py::init([](const std::string& source, const WristModel* model, const std::string& preset,
+                       const std::map<std::string, std::string>& params, const std::string& backend, bool realtime,
+                       double fps) {
+             const ExtractionParams p = params_from(preset, params, model);
+             LiveOptions o;
+             o.backend = backend, o.realtime = realtime, o.fps = fps;
+             py::gil_scoped_release release;
+             return std::make_unique<LiveSession>(source, model, p, o);
+           }),
+           py::arg("source"), py::arg("model") = nullptr, py::arg("preset") = "",
+           py::arg("params") = std::map<std::string, std::string>{}, py::arg("backend") = "cpu",
+           py::arg("realtime") = true, py::arg("fps") = 0.0, py::keep_alive<1, 3>(),
+           "source: a camera index ('0'), a stream URL or a video file; model: as analyse's (None: extraction "
+           "only); realtime: a file plays at its own rate, frames dropped when the analysis falls behind (False: "
+           "every frame analysed, as fast as it goes). Raises Error when the source cannot be opened")
+      .def("latest", [live_result](const LiveSession& s) -> py::object {
+             const LiveResult r = s.latest();
+             if (r.sequence == 0) return py::none();
+             return live_result(r);
+           },
+           "The newest analysed frame's answer (a dict), or None before the first; never waits")
+      .def("take_results", [live_result](LiveSession& s) {
+             py::list out;
+             for (const LiveResult& r : s.take_results()) out.append(live_result(r));
+             return out;
+           },
+           "Every analysed frame's answer since the last call, in order")
+      .def("stats", [](const LiveSession& s) {
+             const LiveStats t = s.stats();
+             py::dict d;
+             d["captured"] = t.captured, d["analysed"] = t.analysed, d["dropped"] = t.dropped;
+             d["processed"] = t.processed, d["seconds"] = t.seconds, d["capture_fps"] = t.capture_fps;
+             d["analysed_fps"] = t.analysed_fps, d["latency_median_ms"] = t.latency_median_ms;
+             d["latency_p99_ms"] = t.latency_p99_ms, d["running"] = t.running, d["ended"] = t.ended;
+             d["error"] = t.error;
+             return d;
+           })
+      .def("stop", &LiveSession::stop, py::call_guard<py::gil_scoped_release>(),
+           "Ends the session and releases the source (also when the object goes away)")
+      .def_property_readonly("running", &LiveSession::running)
+      .def_property_readonly("fps", &LiveSession::fps)
+      .def_property_readonly("width", &LiveSession::width)
+      .def_property_readonly("height", &LiveSession::height)
+      .def("set_extra_analysis_seconds", &LiveSession::set_extra_analysis_seconds,
+           "Testing: each analysed frame takes this much longer (a slower machine)")
+      .def("__enter__", [](LiveSession& s) -> LiveSession& { return s; }, py::return_value_policy::reference)
+      .def("__exit__", [](LiveSession& s, py::args) { py::gil_scoped_release release; s.stop(); });
 
   m.def(
       "analyse",
