@@ -230,6 +230,26 @@ def analyse(video, model_path, params, preset="", backend="cpu", progress=None, 
         raise NativeError(str(e)) from None
 
 
+def live_session(source, model_path, params, preset="", backend="cpu", realtime=True):
+    """A running live session (the module's LiveSession) over a camera index ("0"), a stream URL or
+    a video file played at its own rate. Its latest(), latest_image(), take_results(), stats() and
+    stop() do not wait on the analysis."""
+    m = native()
+    if not source:
+        raise NativeError("no live source chosen (a camera number such as 0, a stream URL or a video file)")
+    model = load_model(model_path)
+    try:
+        return m.LiveSession(source, model, preset=preset, params=_with_cascade(params), backend=backend,
+                             realtime=realtime)
+    except m.Error as e:
+        raise NativeError(str(e)) from None
+
+
+def steady_seconds():
+    """The clock of a live result's capture_time."""
+    return native().steady_seconds()
+
+
 def analyse_batch(videos, model_path, params, preset="", devices="cpu", jobs=1, csv_out=(), done=None, decoder=None):
     """Analyses many videos on several workers (devices: "all", "0,1", ... or "cpu"; jobs workers per
     device). done(index, result, error, worker) runs on this thread once per video, in input order

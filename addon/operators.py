@@ -1,12 +1,13 @@
 """Operators: UI glue only. The work is in core/ and bridge.py; user-facing problems are reported
 with self.report, never as a bare traceback."""
 import os
+import time
 
 import bpy
-from bpy.props import IntProperty
+from bpy.props import BoolProperty, IntProperty
 
 from . import bridge
-from .core import animate, confidence, preview, signer
+from .core import animate, confidence, live, preview, signer
 from .core.job import AnalysisJob, SignerJob, abandon, wait_abandoned
 from .properties import decoder_values, param_values, set_param_values
 
@@ -448,6 +449,114 @@ def run_preview(context, operator=None):
     return preview.show_stages(stages), stages
 
 
+# Scene name -> its running live take (the panel shows its figures; Stop ends it).
+_live_takes = {}
+
+
+def live_take(scene):
+    return _live_takes.get(scene.name)
+
+
+def live_source(settings):
+    """The Live source field as the module takes it: a camera number or URL as typed, a file path
+    resolved (// is relative to the .blend)."""
+    text = settings.live_source.strip()
+    if not text or text.isdigit() or "://" in text:
+        return text
+    return resolve_path(text, "live source")
+
+
+class SASL_OT_go_live(bpy.types.Operator):
+    """Drive the wrist targets from a camera, a stream or a video file played live; Esc or Stop ends it"""
+    bl_idname = "sasl.go_live"
+    bl_label = "Go live"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    # Testing: a file's frames all analysed, as fast as they come (False), instead of at its own rate.
+    realtime: BoolProperty(default=True, options={'HIDDEN', 'SKIP_SAVE'})
+    _take = None
+    _timer = None
+    _stop = False
+    _figures_drawn = 0.0
+
+    def invoke(self, context, event):
+        s = context.scene.sasl
+        if context.window is None:
+            self.report({'ERROR'}, "Go live needs Blender's window (its timer moves the targets)")
+            return {'CANCELLED'}
+        if live_take(context.scene) is not None:
+            self.report({'ERROR'}, "this scene is already live: Stop it first")
+            return {'CANCELLED'}
+        try:
+            bridge.native()
+            animate.targets(s)
+            session = bridge.live_session(live_source(s), resolve_model(context, s), param_values(s.params), s.preset,
+                                          resolve_backend(self, s), realtime=self.realtime)
+            self._take = live.LiveTake(session, s, s.live_record, s.show_video)
+        except (bridge.NativeError, animate.AnimateError) as e:
+            self.report({'ERROR'}, str(e))
+            return {'CANCELLED'}
+        _live_takes[context.scene.name] = self
+        self._stop = False
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(1.0 / 60.0, window=context.window)  # the viewport's rate
+        wm.modal_handler_add(self)
+        self.report({'INFO'}, f"live: {s.live_source} at {self._take.fps:.2f} frames/s; Esc or Stop ends it")
+        return {'RUNNING_MODAL'}
+
+    def stop(self):
+        self._stop = True
+
+    def modal(self, context, event):
+        if event.type == 'ESC' or self._stop:
+            return self._end(context)
+        if event.type != 'TIMER':
+            return {'PASS_THROUGH'}
+        now = time.monotonic()
+        if not self._take.tick(now):
+            return self._end(context)  # the source ended or failed
+        if now - self._figures_drawn >= 0.5:  # the panel's figures, twice a second
+            self._figures_drawn = now
+            redraw_sidebars(context)
+        return {'PASS_THROUGH'}
+
+    def cancel(self, context):
+        """Blender ends the operator (a file is loaded, the window closes): the take ends, kept."""
+        self._end(context, reporting=False)
+
+    def _end(self, context, reporting=True):
+        if self._timer is not None and context.window_manager is not None:
+            context.window_manager.event_timer_remove(self._timer)
+        self._timer = None
+        _live_takes.pop(self._take.scene_name, None)
+        stats, keyed = self._take.finish()
+        redraw_sidebars(context)
+        message = (f"live take: {stats['analysed']} frames analysed, {stats['dropped']} dropped, latency median "
+                   f"{stats['latency_median_ms']:.0f} ms (99th {stats['latency_p99_ms']:.0f} ms)"
+                   + (f"; {keyed} frames keyed" if self._take.record else ""))
+        if reporting:
+            if stats["error"]:
+                self.report({'ERROR'}, f"the live source stopped: {stats['error']} ({message})")
+            else:
+                self.report({'INFO'}, message)
+        print(f"sasl: {message}")
+        return {'FINISHED'} if keyed or not stats["error"] else {'CANCELLED'}
+
+
+class SASL_OT_stop_live(bpy.types.Operator):
+    """End the live take (and key it, when Record is on)"""
+    bl_idname = "sasl.stop_live"
+    bl_label = "Stop"
+
+    @classmethod
+    def poll(cls, context):
+        return live_take(context.scene) is not None
+
+    def execute(self, context):
+        live_take(context.scene).stop()
+        return {'FINISHED'}
+
+
 class SASL_OT_preview(bpy.types.Operator):
     """Run the extraction on the current frame and show every stage as an image"""
     bl_idname = "sasl.preview"
@@ -566,7 +675,7 @@ _HANDLERS = (("frame_change_post", _on_frame_change), ("load_post", _on_load_pos
 
 classes = (SASL_OT_animate, SASL_OT_clear_animation, SASL_OT_next_doubtful, SASL_OT_next_correction,
            SASL_OT_accept_frame, SASL_OT_remove_correction, SASL_OT_train_signer, SASL_OT_preview, SASL_OT_add_avatar,
-           SASL_OT_load_model_params, SASL_OT_reset_params)
+           SASL_OT_load_model_params, SASL_OT_reset_params, SASL_OT_go_live, SASL_OT_stop_live)
 
 
 def register():

@@ -4,8 +4,8 @@ import textwrap
 import bpy
 
 from . import bridge, properties
-from .operators import chosen_backend, prefs
-from .core import preview
+from .operators import chosen_backend, live_take, prefs
+from .core import live, preview
 
 GROUPS = [("face", "Face detection"), ("skin", "Skin"), ("motion", "Motion"), ("gate", "Motion gate"),
           ("morphology", "Morphology"), ("features", "Alignment and features"), ("speed", "Speed")]
@@ -67,6 +67,33 @@ class SASL_PT_main(SidebarPanel, bpy.types.Panel):
                 box.label(text=f"{r.decoder.capitalize()}: {r.decoded_changes} cells")
             for line in r.warnings.splitlines():
                 box.label(text=line, icon='ERROR')
+
+
+class SASL_PT_live(SidebarPanel, bpy.types.Panel):
+    bl_parent_id = "SASL_PT_main"
+    bl_label = "Live"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    def draw(self, context):
+        s = context.scene.sasl
+        col = split_column(self.layout)
+        take = live_take(context.scene)
+        col.prop(s, "live_source", text="Source")
+        found = live.cameras()
+        col.label(text=f"Cameras: {', '.join(map(str, found))}" if found else "No camera found",
+                  icon='OUTLINER_OB_CAMERA')
+        col.prop(s, "live_record")
+        if take is None:
+            col.operator("sasl.go_live", icon='REC' if s.live_record else 'PLAY')
+            return
+        col.operator("sasl.stop_live", icon='SNAP_FACE')
+        t = take._take.stats()
+        box = self.layout.box()
+        for name, value in (("In", f"{t['capture_fps']:.1f} frames/s"), ("Analysed", f"{t['analysed_fps']:.1f} frames/s"),
+                            ("Dropped", str(t["dropped"])), ("Latency", f"{t['latency_median_ms']:.0f} ms")):
+            row = box.split(factor=0.45)
+            row.label(text=name)
+            row.label(text=value)
 
 
 class SASL_PT_rig(SidebarPanel, bpy.types.Panel):
@@ -218,7 +245,7 @@ class SASL_PT_params(SidebarPanel, bpy.types.Panel):
         row.operator("sasl.load_model_params", text="Model", icon='IMPORT')
 
 
-classes = [SASL_PT_main, SASL_PT_rig, SASL_PT_confidence, SASL_UL_corrections, SASL_PT_calibrate, SASL_PT_preview, SASL_PT_decoder, SASL_PT_params] + [_group_panel(g, l) for g, l in GROUPS]
+classes = [SASL_PT_main, SASL_PT_rig, SASL_PT_confidence, SASL_UL_corrections, SASL_PT_calibrate, SASL_PT_live, SASL_PT_preview, SASL_PT_decoder, SASL_PT_params] + [_group_panel(g, l) for g, l in GROUPS]
 
 
 def register():

@@ -191,6 +191,12 @@ class SASL_PG_settings(bpy.types.PropertyGroup):
     interpolation: EnumProperty(name="Interpolation", items=INTERPOLATIONS, default="BEZIER")
     show_video: BoolProperty(name="Show video behind the avatar", default=True,
                              description="The input video as the camera's background, in sync with the animation")
+    live_source: StringProperty(name="Live source", default="0",
+                                description="What Go live analyses: a camera number (0 is the first camera), a stream "
+                                            "URL (rtsp://..., http://...), or a video file played at its own rate")
+    live_record: BoolProperty(name="Record", default=True,
+                              description="Key the live poses at the frames they were captured when the take ends "
+                                          "(replacing the targets' location keys), to replay, edit and render it")
     live_preview: BoolProperty(name="Live preview", default=False,
                                description="Refresh the stage images when a parameter or the frame changes")
     preview_stage: IntProperty(name="Stage", default=0, min=0, max=5)

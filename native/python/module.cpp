@@ -5,13 +5,16 @@
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
+#include <cstring>
+
 #include <opencv2/core/utils/logger.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include "sasl/analysis.hpp"
-#include "sasl/live.hpp"
 #include "sasl/batch.hpp"
 #include "sasl/error.hpp"
 #include "sasl/extract.hpp"
+#include "sasl/live.hpp"
 #include "sasl/model.hpp"
 #include "sasl/version.hpp"
 
@@ -324,6 +327,29 @@ PYBIND11_MODULE(_core, m) {
              return live_result(r);
            },
            "The newest analysed frame's answer (a dict), or None before the first; never waits")
+      .def("latest_image", [](const LiveSession& s, int max_width) -> py::object {
+             int64_t sequence = 0;
+             cv::Mat rgba;
+             {
+               py::gil_scoped_release release;
+               const cv::Mat bgr = s.latest_frame(&sequence);
+               if (bgr.empty()) return py::none();
+               cv::Mat small = bgr;
+               if (max_width > 0 && bgr.cols > max_width)
+                 cv::resize(bgr, small, cv::Size(max_width, std::max(1, bgr.rows * max_width / bgr.cols)), 0, 0,
+                            cv::INTER_AREA);
+               cv::Mat flipped;
+               cv::cvtColor(small, flipped, cv::COLOR_BGR2RGBA);
+               cv::flip(flipped, flipped, 0);
+               flipped.convertTo(rgba, CV_32F, 1.0 / 255.0);
+             }
+             py::array_t<float> out({rgba.rows, rgba.cols, 4});
+             std::memcpy(out.mutable_data(), rgba.ptr<float>(), rgba.total() * 4 * sizeof(float));
+             return py::make_tuple(sequence, out);
+           },
+           py::arg("max_width") = 640,
+           "(sequence, image) of the newest analysed frame, or None: an (h, w, 4) float32 RGBA array, "
+           "values in [0, 1], bottom row first (Blender's Image.pixels order), at most max_width wide")
       .def("take_results", [live_result](LiveSession& s) {
              py::list out;
              for (const LiveResult& r : s.take_results()) out.append(live_result(r));

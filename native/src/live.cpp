@@ -98,6 +98,7 @@ struct LiveSession::State {
   int64_t captured = 0, analysed = 0, dropped = 0, processed = 0;
   double started = 0, extra_seconds = 0;
   LiveResult latest;
+  cv::Mat latest_frame;  // the frame latest answers, for showing it
   std::vector<LiveResult> results;  // since the last take_results()
   std::deque<double> latencies;
 
@@ -191,6 +192,7 @@ struct LiveSession::State {
         r.sequence = ++analysed;
         processed += r.processed;
         latest = r;
+        latest_frame = std::move(frame);
         last = r;
         results.push_back(r);
         latencies.push_back(r.result_time - r.capture_time);
@@ -280,6 +282,12 @@ void LiveSession::stop() {
 LiveResult LiveSession::latest() const {
   std::lock_guard<std::mutex> lock(state_->mutex);
   return state_->latest;
+}
+
+cv::Mat LiveSession::latest_frame(int64_t* sequence) const {
+  std::lock_guard<std::mutex> lock(state_->mutex);
+  if (sequence) *sequence = state_->latest.sequence;
+  return state_->latest_frame;  // shared, not copied: the analysis gives each frame memory of its own
 }
 
 std::vector<LiveResult> LiveSession::take_results() {

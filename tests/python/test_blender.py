@@ -298,3 +298,43 @@ def test_window_esc_ends_the_run_at_once_and_the_camera_view_shows_the_video(tmp
     view = report["camera_view"]
     assert view["mean_abs_difference"] > 0.02, f"the video adds nothing to the camera view: {view}"
     assert view["corr_added_video"] > 0.5, f"what the camera view adds does not follow the video frame: {view}"
+
+
+def test_window_go_live_records_the_offline_keys_and_survives_quit(tmp_path):
+    """Go live in a real Blender window under Xvfb on a real clip played as a live source: with every
+    frame analysed the recorded keys are the offline analysis's (lead-in off) on 100 % of the frames;
+    at the clip's own rate the take analyses frames and moves the targets; a take still running when
+    Blender quits ends cleanly (no crash, no hang, exit code 0)."""
+    import json
+    import random
+    import time
+    clip = real_clip(SIGNER_CLIP)
+    if not shutil.which("Xvfb"):
+        pytest.skip("Xvfb not installed (the README's test command installs it)")
+    display = f":{random.randint(401, 600)}"
+    xvfb = subprocess.Popen(["Xvfb", display, "-screen", "0", "1920x1080x24", "-nolisten", "tcp"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        time.sleep(2)
+        out = tmp_path / "live.json"
+        r = subprocess.run(["blender", "--factory-startup", "-P", str(SCRIPTS / "window_live.py"), "--", str(clip),
+                            str(out)], capture_output=True, text=True, timeout=600, env=module_env(DISPLAY=display))
+    finally:
+        xvfb.terminate()
+        xvfb.wait(10)
+    assert out.exists(), r.stdout[-3000:] + r.stderr[-3000:]
+    report = json.loads(out.read_text())
+    print(json.dumps({k: v for k, v in report.items()}, indent=1)[:6000])
+    assert not report["errors"], report["errors"]
+    every, own_rate = report["takes"]
+    assert every["stats"]["dropped"] == 0 and every["stats"]["ended"] and every["rows"] == 133
+    c = every["compare"]
+    assert c["keys_right"] == c["keys_left"] == c["offline_processed"] > 100
+    assert c["equal"] == c["keyed_checked"] == 2 * c["offline_processed"], c
+    assert own_rate["stats"]["ended"] and own_rate["stats"]["analysed"] > 0 and own_rate["latencies_ms"]
+    assert own_rate["stats"]["captured"] == 133
+    # 3: quit with a take running.
+    assert report["quit_take_invoke"] == ["RUNNING_MODAL"]
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    assert "sasl: live take:" in r.stdout.split("window_live: quitting with a take running")[-1]
+    assert "Traceback" not in r.stdout + r.stderr

@@ -65,6 +65,8 @@ class LiveSession {
   LiveSession& operator=(const LiveSession&) = delete;
 
   LiveResult latest() const;  // never blocks on the analysis
+  // The newest analysed frame (BGR) and its result's sequence number; empty before the first.
+  cv::Mat latest_frame(int64_t* sequence = nullptr) const;
   // Every analysed frame's result in order since the last call (for recording a take).
   std::vector<LiveResult> take_results();
   LiveStats stats() const;
