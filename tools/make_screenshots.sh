@@ -20,7 +20,7 @@ xvfb=$!
 trap 'kill $xvfb 2> /dev/null || true' EXIT
 sleep 2
 tmp=$(mktemp -d)
-for mode in calibrate start cancel; do
+for mode in calibrate start cancel live; do
   # Blender's own exit code is 1 after any Esc press in its window (it keeps the key as a break
   # request until it quits), so the cancel pictures' run is judged by its pictures.
   DISPLAY=$display PYTHONPATH=build/python timeout 300 blender --factory-startup -P tools/screenshots.py -- "$tmp" $mode \
@@ -41,7 +41,7 @@ if [ -z "$(ls -A "$home" 2> /dev/null)" ] || [ "$made_home" = 1 ]; then
 else
   echo "make_screenshots: $home is in use: no picture of the Preferences" >&2
 fi
-for f in "$tmp"/start_*.png; do convert "$f" -resize 1280x "$f"; done
+for f in "$tmp"/start_*.png "$tmp"/live_*.png; do convert "$f" -resize 1280x "$f"; done
 for f in "$tmp"/cancel_*.png; do convert "$f" -crop 520x330+1080+60 +repage "$f"; done  # the sidebar
 mkdir -p "$out"
 for f in "$tmp"/*.png; do

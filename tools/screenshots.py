@@ -28,7 +28,8 @@ VIDEO = os.path.join(ROOT, "examples", "demo_signer.mp4")
 SHOTS = [a for a in (sys.argv[sys.argv.index("--") + 2:] if "--" in sys.argv else []) if a] or ["calibrate"]
 OPEN = {"calibrate": ("SASL_PT_confidence", "SASL_PT_calibrate"),
         "panels": ("SASL_PT_rig", "SASL_PT_preview", "SASL_PT_decoder", "SASL_PT_params", "SASL_PT_params_face"),
-        "start": ("SASL_PT_preview",), "thumbs": ("SASL_PT_preview",), "prefs": (), "cancel": ()}[SHOTS[0]]
+        "start": ("SASL_PT_preview",), "thumbs": ("SASL_PT_preview",), "prefs": (), "cancel": (),
+        "live": ("SASL_PT_live",)}[SHOTS[0]]
 
 bpy.context.preferences.view.show_splash = False
 if SHOTS[0] != "prefs":  # "prefs" installs the zip instead, as a user does
@@ -172,7 +173,21 @@ def press_esc():
     os.system(f"xdotool mousemove {area.x + area.width // 2} {win.height - area.y - area.height // 2} key Escape")
 
 
-if SHOTS[0] == "cancel":
+def start_live():
+    """Go live on the demo clip played at its own rate, Record on."""
+    start_avatar()
+    use_saved_clip()
+    s = bpy.context.scene.sasl
+    s.live_source, s.live_record = s.video, True  # "//demo_signer.mp4", beside the saved file
+    win = bpy.context.window_manager.windows[0]
+    area = next(a for a in win.screen.areas if a.type == 'VIEW_3D')
+    with bpy.context.temp_override(window=win, area=area):
+        bpy.ops.sasl.go_live('INVOKE_DEFAULT')
+
+
+if SHOTS[0] == "live":  # live_panel.png: a take running, the frame behind the avatar, the figures
+    steps = [open_sidebar, sidebar_tab, start_live, lambda: shot("live_panel.png"), lambda: bpy.ops.wm.quit_blender()]
+elif SHOTS[0] == "cancel":
     steps = [open_sidebar, sidebar_tab, start_long_run, lambda: (shot("cancel_running.png"), press_esc()),
              lambda: shot("cancel_done.png"), lambda: bpy.ops.wm.quit_blender()]
 elif SHOTS[0] == "prefs":
@@ -199,7 +214,7 @@ def run_steps():
 
 
 def start():
-    if SHOTS[0] not in ("start", "thumbs", "prefs", "cancel"):
+    if SHOTS[0] not in ("start", "thumbs", "prefs", "cancel", "live"):
         setup()
     bpy.app.timers.register(run_steps, first_interval=3.0)
 
