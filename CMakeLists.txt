@@ -96,9 +96,16 @@ else()
   message(STATUS "sasl: CUDA backend OFF")
 endif()
 
+# The layers, bottom up (docs/design.md, "Layers"): sasl_detail and sasl_core, the CUDA backend on
+# top of them, then the programs that link the backends.
+include(GNUInstallDirs)
 add_subdirectory(native)
 if(SASL_HAVE_CUDA)
   add_subdirectory(cuda)
+endif()
+add_subdirectory(native/cli)
+if(SASL_WITH_PYTHON)
+  add_subdirectory(native/python)
 endif()
 
 if(SASL_WITH_TESTS)

@@ -1,21 +1,24 @@
 // CascadeDetector (face_detect.hpp): the host half of the GPU face detector. Reading the cascade,
 // planning the scales and window grid exactly as OpenCV 4.6's CascadeClassifierImpl does, and the
-// host port of OpenCV's CPU scan live in native/src/cascade_scan.cpp (every build has them: the
-// CPU backend's face tracking scans with them too); this file puts them together with the GPU runner.
+// host port of OpenCV's CPU scan are sasl_detail's (sasl/detail/cascade_scan.hpp, defined in
+// sasl_core, since the CPU backend's face tracking scans with them too); this file puts them
+// together with the GPU runner (gpu_cascade_runner.hpp).
 #include <algorithm>
 #include <mutex>
 
 #include <opencv2/imgproc.hpp>
 
-#include "cascade_scan.hpp"
-#include "face_cascade.hpp"
+#include "sasl/detail/cascade_scan.hpp"
+#include "sasl/detail/face_cascade.hpp"
 #include "face_detect.hpp"
+#include "gpu_cascade_runner.hpp"
 #include "sasl/error.hpp"
 
 namespace sasl {
 namespace cuda {
 
-using namespace cascade;
+using namespace detail::cascade;
+using cascade::GpuRunner;
 
 struct CascadeDetector::Impl {
   Cascade cascade;

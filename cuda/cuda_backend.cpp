@@ -1,5 +1,5 @@
 // The CUDA backend: the CPU backend's stages on the GPU, behind the same per-frame logic
-// (native/src/pipeline.hpp), so both take the same decisions from the same intermediate images.
+// (sasl/detail/pipeline.hpp), so both take the same decisions from the same intermediate images.
 //
 // Per frame there are two phases, each one CUDA graph (or the same launches one by one when graphs
 // are off):
@@ -22,7 +22,7 @@
 // (the background model and the grey ring carry from frame to frame); while the host detects
 // faces in frame i, the GPU is already on frame i+1's phase A and frame i-1's phase B.
 // Latency mode (process): one slot, two graph launches and two waits per frame.
-#include "cuda_backend.hpp"
+#include "sasl/cuda_backend.hpp"
 
 #include <algorithm>
 #include <thread>
@@ -36,17 +36,22 @@
 
 #include "cuda_check.cuh"
 #include "kernels.cuh"
-#include "pipeline.hpp"
+#include "sasl/detail/pipeline.hpp"
 #ifdef SASL_CUDA_GPU_FACES
 #include "gpu_face_detector.hpp"
 #endif
 #ifdef SASL_CUDA_GPU_SVM
 #include "cuda_classifier.hpp"
 #endif
+#include "sasl/detail/backend_registry.hpp"
 #include "sasl/error.hpp"
 #include "sasl/stages.hpp"
 
 namespace sasl {
+
+// The devices, straight from the runtime (devices.cu); cuda_devices() answers with these once the
+// backend is registered.
+std::vector<DeviceInfo> cuda_devices_impl();
 
 namespace {
 
@@ -200,8 +205,8 @@ class GraphExec {
 void use_device(int device) { SASL_CUDA_CHECK(cudaSetDevice(device)); }
 
 void check_device(int device) {
-  // cuda_devices() (devices.cu) treats "no driver" and "no device" as an empty answer.
-  const std::vector<DeviceInfo> devices = cuda_devices();
+  // cuda_devices_impl() treats "no driver" and "no device" as an empty answer.
+  const std::vector<DeviceInfo> devices = cuda_devices_impl();
   if (devices.empty()) throw Error("backend 'cuda' is not available: no CUDA device found (use --backend cpu)");
   if (device < 0 || device >= static_cast<int>(devices.size()))
     throw Error("backend 'cuda': device " + std::to_string(device) + " does not exist (" +
@@ -727,6 +732,18 @@ void download_to(void* dst, const void* src, size_t bytes, cudaStream_t stream) 
 std::unique_ptr<Backend> make_cuda_backend(const CudaOptions& options) {
   check_device(options.device);
   return std::make_unique<CudaBackend>(options);
+}
+
+void register_cuda_backend() {
+  detail::BackendEntry entry;
+  entry.name = "cuda";
+  entry.devices = &cuda_devices_impl;
+  entry.make = [](int device) {
+    CudaOptions o;
+    o.device = device;
+    return make_cuda_backend(o);
+  };
+  detail::register_backend(entry);
 }
 
 namespace cuda_kernels {

@@ -18,11 +18,14 @@
 
 #include "cuda_check.cuh"
 #include "device_buffer.cuh"
-#include "face_cascade.hpp"
+#include "gpu_cascade_runner.hpp"
+#include "sasl/detail/face_cascade.hpp"
 
 namespace sasl {
 namespace cuda {
 namespace cascade {
+
+using namespace detail::cascade;
 
 namespace {
 

@@ -3,7 +3,7 @@
 #pragma once
 #include <memory>
 
-#include "pipeline.hpp"
+#include "sasl/detail/pipeline.hpp"
 #include "sasl/params.hpp"
 
 namespace sasl::cuda {

@@ -10,7 +10,7 @@
 
 #include <cuda_runtime.h>
 
-#include "pixel_ops.hpp"
+#include "sasl/detail/pixel_ops.hpp"
 
 namespace sasl::cuda {
 

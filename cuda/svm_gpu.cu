@@ -1,7 +1,7 @@
 // libsvm C-SVC (RBF) prediction on the GPU (svm_gpu.hpp), plus the host reference with the same
 // arithmetic. References: libsvm 3.24 svm.cpp (Kernel::k_function for RBF, svm_predict_values).
 // The model's layout, the vote and the probabilities are the host code shared with the CPU
-// batched SVM (native/src/svm_ovo.hpp).
+// batched SVM (sasl/detail/svm_ovo.hpp).
 #include <algorithm>
 #include <cmath>
 #include <cstdlib>
@@ -17,7 +17,7 @@
 #include "cuda_check.cuh"
 #include "device_buffer.cuh"
 #include "svm_gpu.hpp"
-#include "svm_ovo.hpp"
+#include "sasl/detail/svm_ovo.hpp"
 
 namespace sasl {
 namespace cuda {
@@ -119,7 +119,7 @@ int blocks_for(long long n, int per_block) { return static_cast<int>((n + per_bl
 struct GpuSvm::Impl {
   Impl(const svm_model* model, int dim) : ovo(model, dim, "GPU SVM") {}
 
-  const OneVsOne ovo;      // the model's layout and libsvm's post-processing (native/src/svm_ovo.hpp)
+  const OneVsOne ovo;      // the model's layout and libsvm's post-processing (sasl/detail/svm_ovo.hpp)
   std::vector<double> sv;  // l x dim, dense
 
   std::mutex mutex;

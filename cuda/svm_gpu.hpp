@@ -7,7 +7,7 @@
 // one-vs-one decision values in libsvm's class-pair order (sum of sv_coef * k in libsvm's order,
 // minus rho) and the votes (ties to the first class, as libsvm). Probabilities use libsvm's
 // sigmoid_predict and pairwise coupling (multiclass_probability) on the host, on the decision
-// values the GPU computed: the port in native/src/svm_ovo.hpp that the CPU batched SVM shares.
+// values the GPU computed: the port in sasl/detail/svm_ovo.hpp that the CPU batched SVM shares.
 // All device arithmetic uses explicitly rounded operations (no fused multiply-add), so the only
 // difference from libsvm left is the device exp(), within 1 ulp of glibc's.
 //

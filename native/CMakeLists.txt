@@ -1,3 +1,21 @@
+# The product's C++ layers (docs/design.md, "Layers"):
+#   sasl_detail  INTERFACE, detail/include/sasl/detail: the private headers both backends use (the
+#                cascade and its scan, the per-pixel and rounded arithmetic, the shared per-frame
+#                pipeline, libsvm's one-vs-one, the backend registry). Not installed.
+#   sasl_core    STATIC: the public API (include/sasl) with the CPU backend. Links only third-party
+#                libraries and sasl_detail.
+#   sasl_cuda    STATIC (cuda/, CUDA builds): the CUDA backend, on top of sasl_core; registers
+#                itself with the core's backend registry (sasl/cuda_backend.hpp).
+# The CLI (cli/) and the Python module (python/) link sasl_core and, where built, sasl_cuda.
+
+# Headers only. Those that declare functions (cascade_scan, pipeline, svm_ovo, backend_registry)
+# are defined in sasl_core, which every user of sasl_detail links as well; the rest is inline code
+# compiled by g++ and nvcc alike. They use the public headers' types.
+add_library(sasl_detail INTERFACE)
+target_include_directories(sasl_detail INTERFACE ${CMAKE_CURRENT_SOURCE_DIR}/detail/include
+                                                 ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_link_libraries(sasl_detail INTERFACE ${OpenCV_LIBS})
+
 add_library(sasl_core STATIC
   src/params.cpp
   src/grid.cpp
@@ -22,8 +40,14 @@ add_library(sasl_core STATIC
   src/io.cpp
   src/bench.cpp
 )
-target_include_directories(sasl_core PUBLIC include ${LIBSVM_INCLUDE_DIR})
-target_link_libraries(sasl_core PUBLIC ${OpenCV_LIBS} ${LIBSVM_LIBRARY} Threads::Threads ZLIB::ZLIB)
+target_include_directories(sasl_core
+  PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>
+         ${LIBSVM_INCLUDE_DIR}
+  PRIVATE src)
+# sasl_detail only while building: an installed sasl_core needs none of its headers.
+target_link_libraries(sasl_core
+  PUBLIC ${OpenCV_LIBS} ${LIBSVM_LIBRARY} Threads::Threads ZLIB::ZLIB
+  PRIVATE $<BUILD_INTERFACE:sasl_detail>)
 target_compile_definitions(sasl_core PRIVATE SASL_DEFAULT_CASCADE="${SASL_DEFAULT_CASCADE}")
 target_compile_options(sasl_core PRIVATE -Wall -Wextra)
 # libsvm's arithmetic, operation by operation: no fused multiply-add (with -march=native or the like,
@@ -31,33 +55,19 @@ target_compile_options(sasl_core PRIVATE -Wall -Wextra)
 set_source_files_properties(src/svm_ovo.cpp src/batched_svm.cpp src/grid_search.cpp PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
 # The host cascade scan rounds every float operation on its own, as OpenCV's build does: no
 # contraction of multiply-add (the window evaluation is shared with the GPU kernel, see
-# cuda/face_cascade.hpp).
+# detail/include/sasl/detail/face_cascade.hpp).
 set_source_files_properties(src/cascade_scan.cpp PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
 # The fused per-pixel loops: GCC if-converts (and so vectorises) the colour loop only when it may
 # assume float division does not trap, which it never does there (divisors 1..255); no result changes.
 set_source_files_properties(src/fused_pixels.cpp PROPERTIES COMPILE_OPTIONS -fno-trapping-math)
-if(SASL_HAVE_CUDA)
-  target_compile_definitions(sasl_core PRIVATE SASL_HAVE_CUDA=1)
-  target_link_libraries(sasl_core PUBLIC sasl_cuda)
-endif()
 
-add_executable(sasl cli/main.cpp)
-target_link_libraries(sasl PRIVATE sasl_core)
+# The core's private headers (src/) and the shared ones, for the unit tests and fuzzers, which look
+# at internals (the batched SVM, the grid search's pieces, the face tracker). No product target
+# links this.
+add_library(sasl_core_internals INTERFACE)
+target_include_directories(sasl_core_internals INTERFACE ${CMAKE_CURRENT_SOURCE_DIR}/src)
+target_link_libraries(sasl_core_internals INTERFACE sasl_core sasl_detail)
 
-if(SASL_WITH_PYTHON)
-  set(Python_EXECUTABLE ${SASL_PYTHON})
-  find_package(Python 3 COMPONENTS Interpreter Development.Module)
-  find_package(pybind11 CONFIG)
-  if(Python_FOUND AND pybind11_FOUND)
-    pybind11_add_module(_core MODULE python/module.cpp)
-    target_link_libraries(_core PRIVATE sasl_core)
-    # The importable package: build/python/sasl/{__init__.py,_core*.so}
-    set_target_properties(_core PROPERTIES LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/python/sasl)
-    configure_file(python/sasl/__init__.py ${CMAKE_BINARY_DIR}/python/sasl/__init__.py COPYONLY)
-  else()
-    message(WARNING "pybind11 or Python ${SASL_PYTHON} headers not found: skipping the Python module")
-  endif()
-endif()
 # Fuzz build (SASL_FUZZ, tests/fuzz): the cascade scan's inner loop is comparisons, which libFuzzer's
 # comparison tracing would slow down about twice for the frame fuzzer; its edges are still traced.
 if(SASL_FUZZ)

@@ -3,11 +3,18 @@
 find_package(GTest REQUIRED)
 include(GoogleTest)
 
+# What the tests need beyond the public API: the core's and the CUDA backend's private headers
+# (sasl_core_internals, sasl_cuda_internals), and the backends registered as the CLI registers them.
+# An object library, so that the registration's object file is always linked in.
+add_library(sasl_test_support OBJECT support/register_backends.cpp)
+target_link_libraries(sasl_test_support PUBLIC sasl_core_internals)
+if(SASL_HAVE_CUDA)
+  target_link_libraries(sasl_test_support PUBLIC sasl_cuda_internals)
+endif()
+
 file(GLOB SASL_UNIT_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cpp/*.cpp)
 add_executable(sasl_unit_tests ${SASL_UNIT_TEST_SOURCES})
-target_link_libraries(sasl_unit_tests PRIVATE sasl_core GTest::gtest_main)
-# Some tests look at the core's private parts (the batched SVM, the grid search's pieces).
-target_include_directories(sasl_unit_tests PRIVATE ${PROJECT_SOURCE_DIR}/native/src)
+target_link_libraries(sasl_unit_tests PRIVATE sasl_test_support GTest::gtest_main)
 
 # scikit-image's astronaut photograph (Debian python3-skimage) gives the face-detection tests a real
 # face; they skip when it is missing (then the path is empty).
@@ -40,9 +47,6 @@ target_compile_definitions(sasl_unit_tests PRIVATE
 # test_cuda_equivalence.cpp compares the CUDA backend with the CPU one and skips without a device.
 # The host reference must round like the GPU code: no contraction of multiply-add.
 set_source_files_properties(${CMAKE_CURRENT_SOURCE_DIR}/cpp/test_cuda_reference.cpp PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
-if(SASL_HAVE_CUDA)
-  target_compile_definitions(sasl_unit_tests PRIVATE SASL_HAVE_CUDA=1)
-endif()
 # Test clips may come gzip-compressed (.y4m.gz, see tools/make_cuda_test_data.sh).
 find_package(ZLIB)
 if(ZLIB_FOUND)

@@ -27,6 +27,9 @@
 #include "sasl/grid_search.hpp"
 #include "sasl/model.hpp"
 #include "sasl/version.hpp"
+#ifdef SASL_HAVE_CUDA
+#include "sasl/cuda_backend.hpp"  // linked in builds with CUDA (SASL_HAVE_CUDA comes with sasl_cuda)
+#endif
 
 namespace {
 
@@ -759,6 +762,9 @@ int main(int argc, char** argv) {
   // threshold).
   mallopt(M_MMAP_THRESHOLD, 32 << 20);
   mallopt(M_TRIM_THRESHOLD, 256 << 20);
+#ifdef SASL_HAVE_CUDA
+  sasl::register_cuda_backend();
+#endif
   try {
     if (argc >= 2 && (std::strcmp(argv[1], "--help") == 0 || std::strcmp(argv[1], "-h") == 0 ||
                       std::strcmp(argv[1], "help") == 0)) {

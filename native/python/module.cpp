@@ -13,6 +13,9 @@
 #include "sasl/extract.hpp"
 #include "sasl/model.hpp"
 #include "sasl/version.hpp"
+#ifdef SASL_HAVE_CUDA
+#include "sasl/cuda_backend.hpp"  // linked in builds with CUDA (SASL_HAVE_CUDA comes with sasl_cuda)
+#endif
 
 namespace py = pybind11;
 using namespace sasl;
@@ -156,6 +159,9 @@ void set_error(PyObject* type, const std::string& what) {
 PYBIND11_MODULE(_core, m) {
   m.doc() = "sasl-avatar native core: video -> moving-skin features -> wrist grid cells";
   cv::utils::logging::setLogLevel(cv::utils::logging::LOG_LEVEL_SILENT);
+#ifdef SASL_HAVE_CUDA
+  sasl::register_cuda_backend();
+#endif
   // pybind11 looks numpy's C API up on the first array it makes, in a function-local static that
   // imports numpy: made first by two threads at once (analyse from a thread pool), one holds the
   // static's guard waiting for the GIL while the other holds the GIL waiting for the guard. Make

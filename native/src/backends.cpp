@@ -1,34 +1,53 @@
-// Backend selection at run time. CUDA appears only when it was compiled in and a device answers.
+// Backend selection at run time. The CPU backend is always there; CUDA appears only when a program
+// linked the CUDA backend and registered it (sasl/detail/backend_registry.hpp) and a device answers.
 #include <algorithm>
+#include <mutex>
 #include <opencv2/core.hpp>
 
 #include "cpu_backend.hpp"
+#include "sasl/detail/backend_registry.hpp"
 #include "sasl/error.hpp"
-
-#ifdef SASL_HAVE_CUDA
-#include "cuda_backend.hpp"  // host-only: no CUDA headers
-#endif
 
 namespace sasl {
 
-#ifdef SASL_HAVE_CUDA
-std::vector<DeviceInfo> cuda_devices_impl();  // cuda/devices.cu
-#endif
+namespace detail {
+namespace {
 
-bool cuda_built() {
-#ifdef SASL_HAVE_CUDA
-  return true;
-#else
-  return false;
-#endif
+std::mutex registry_mutex;
+std::vector<BackendEntry>& registry() {
+  static std::vector<BackendEntry> entries;
+  return entries;
 }
 
+}  // namespace
+
+void register_backend(const BackendEntry& entry) {
+  std::lock_guard<std::mutex> lock(registry_mutex);
+  auto& entries = registry();
+  for (auto& e : entries)
+    if (e.name == entry.name) {
+      e = entry;
+      return;
+    }
+  entries.push_back(entry);
+}
+
+const BackendEntry* find_backend(const std::string& name) {
+  std::lock_guard<std::mutex> lock(registry_mutex);
+  // Entries are only ever added or replaced in place, so the pointer stays valid while no further
+  // backend is registered (registration happens once, at start-up).
+  for (const auto& e : registry())
+    if (e.name == name) return &e;
+  return nullptr;
+}
+
+}  // namespace detail
+
+bool cuda_built() { return detail::find_backend("cuda") != nullptr; }
+
 std::vector<DeviceInfo> cuda_devices() {
-#ifdef SASL_HAVE_CUDA
-  return cuda_devices_impl();
-#else
-  return {};
-#endif
+  const detail::BackendEntry* cuda = detail::find_backend("cuda");
+  return cuda ? cuda->devices() : std::vector<DeviceInfo>{};
 }
 
 std::vector<std::string> available_backends() {
@@ -54,11 +73,7 @@ std::unique_ptr<Backend> make_backend(const std::string& name) {
         throw Error("backend '" + name + "': there is no CUDA device " + index + " (" + std::to_string(devices.size()) +
                     " found)");
     }
-#ifdef SASL_HAVE_CUDA
-    CudaOptions o;
-    o.device = device;
-    return make_cuda_backend(o);
-#endif
+    return detail::find_backend("cuda")->make(device);
   }
   std::string available;
   for (const auto& b : available_backends()) available += (available.empty() ? "" : ", ") + b;

@@ -21,7 +21,7 @@
 #include <vector>
 
 #include "sasl/model.hpp"
-#include "svm_ovo.hpp"
+#include "sasl/detail/svm_ovo.hpp"
 
 struct svm_model;  // libsvm
 

@@ -7,7 +7,7 @@
 //
 // Compiled with -ffp-contract=off (native/CMakeLists.txt): the window evaluation must round every
 // float and double operation on its own, as OpenCV's build does.
-#include "cascade_scan.hpp"
+#include "sasl/detail/cascade_scan.hpp"
 
 #include <algorithm>
 #include <cfloat>
@@ -29,7 +29,7 @@
 #define SASL_CASCADE_RESIZE_INTERPOLATION cv::INTER_LINEAR_EXACT
 #endif
 
-namespace sasl::cuda::cascade {
+namespace sasl::detail::cascade {
 
 // ---------------------------------------------------------------------------------------------
 // Reading. The numbers go through cv::FileNode's own conversions ((int), (float), operator>>),
@@ -546,4 +546,4 @@ void scan_layers(const Cascade& c, const cv::Mat& grey, const std::vector<Layer>
   }
 }
 
-}  // namespace sasl::cuda::cascade
+}  // namespace sasl::detail::cascade

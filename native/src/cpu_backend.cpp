@@ -12,7 +12,7 @@
 #include <opencv2/imgproc.hpp>
 #include <opencv2/video/background_segm.hpp>
 
-#include "pipeline.hpp"
+#include "sasl/detail/pipeline.hpp"
 #include "sasl/error.hpp"
 #include "sasl/grid.hpp"
 #include "sasl/stages.hpp"

@@ -18,7 +18,7 @@
 #include "cpu_backend.hpp"
 #include "face_tracker.hpp"
 #include "fused_pixels.hpp"
-#include "pipeline.hpp"
+#include "sasl/detail/pipeline.hpp"
 #include "sasl/error.hpp"
 #include "sasl/stages.hpp"
 #include "task_pool.hpp"

@@ -8,7 +8,7 @@
 
 namespace sasl::pipeline {
 
-using namespace cuda::cascade;
+using namespace detail::cascade;
 
 namespace {
 

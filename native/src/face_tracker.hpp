@@ -23,8 +23,8 @@
 #pragma once
 #include <memory>
 
-#include "cascade_scan.hpp"
-#include "pipeline.hpp"
+#include "sasl/detail/cascade_scan.hpp"
+#include "sasl/detail/pipeline.hpp"
 
 namespace sasl {
 class TaskPool;
@@ -35,7 +35,7 @@ namespace sasl::pipeline {
 class FaceTracker final : public FaceDetector {
  public:
   // cascade: the preset's cascade, read for the port (read_cascade).
-  FaceTracker(const ExtractionParams& p, cuda::cascade::Cascade cascade);
+  FaceTracker(const ExtractionParams& p, detail::cascade::Cascade cascade);
   bool detect(const GreyFrame& grey, cv::Rect& face) override;
   // From now on, scan the local search's scales on this pool's threads too (the thread calling
   // detect() takes part; null: on that thread alone). The hits, and so the faces, are the same.
@@ -50,21 +50,21 @@ class FaceTracker final : public FaceDetector {
   // find_biggest_face over the windows inside near's region (null: the whole frame), near faces
   // only when near is given.
   bool search(const cv::Mat& grey, const NearSearch* near, cv::Rect& face);
-  void scan(const cv::Mat& grey, const std::vector<cuda::cascade::Layer>& layers, const cv::Rect& region);
+  void scan(const cv::Mat& grey, const std::vector<detail::cascade::Layer>& layers, const cv::Rect& region);
 
   struct LayerScan {  // one scale of the current search
-    cuda::cascade::Layer layer;
+    detail::cascade::Layer layer;
     cv::Mat resized;
     int parts = 1;
     std::vector<std::vector<cv::Rect>> part_hits;  // each part's hits, joined in part order
   };
 
   ExtractionParams p_;
-  cuda::cascade::Cascade cascade_;
+  detail::cascade::Cascade cascade_;
   TaskPool* pool_ = nullptr;
   std::vector<LayerScan> layer_scans_;  // [0, scanned_): the scales the current search has scanned
   int scanned_ = 0;
-  std::vector<cuda::cascade::ScanBuffers> buffers_;  // one per part scanned at once
+  std::vector<detail::cascade::ScanBuffers> buffers_;  // one per part scanned at once
   std::vector<cv::Rect> hits_;
   FaceContinuity continuity_;  // the previous face, and when to search the whole frame
   int local_searches_ = 0, local_misses_ = 0, whole_searches_ = 0;

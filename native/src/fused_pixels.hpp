@@ -10,7 +10,7 @@
 //   clean_within             erode, open, dilate on the part of the frame that can be non-zero
 //   align_and_resize         the alignment shift, the 40x30 area resize and the pixel count on it
 //
-// The colour arithmetic is OpenCV 4.6's RGB2HSV_b (cuda/pixel_ops.hpp has the same port for the
+// The colour arithmetic is OpenCV 4.6's RGB2HSV_b (sasl/detail/pixel_ops.hpp has the same port for the
 // GPU) with its two division tables replaced by float divisions that round to the same integers
 // (checked for every table entry by the unit test), so that the compiler can vectorise the loop
 // without table lookups; it is built for AVX2 and for the baseline and picked at run time.

@@ -21,7 +21,7 @@
 #include "sasl/analysis.hpp"  // write_atomically
 #include "sasl/error.hpp"
 #include "svm_handle.hpp"
-#include "svm_ovo.hpp"
+#include "sasl/detail/svm_ovo.hpp"
 
 namespace sasl {
 

@@ -1,4 +1,4 @@
-#include "pipeline.hpp"
+#include "sasl/detail/pipeline.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -6,7 +6,7 @@
 #include <opencv2/imgproc.hpp>
 #include <opencv2/objdetect.hpp>
 
-#include "cascade_scan.hpp"
+#include "sasl/detail/cascade_scan.hpp"
 #include "face_tracker.hpp"
 #include "input_file.hpp"
 #include "task_pool.hpp"
@@ -40,7 +40,7 @@ bool find_biggest_face(const ExtractionParams& p, cv::Size frame, const MultiSca
       inside.clear();
       for (const cv::Rect& r : hits)
         if ((r & near->region) == r) inside.push_back(r);
-      std::vector<cv::Rect> faces = cuda::cascade::group_hits(inside, p.face_min_neighbors, frame);
+      std::vector<cv::Rect> faces = detail::cascade::group_hits(inside, p.face_min_neighbors, frame);
       faces.erase(std::remove_if(faces.begin(), faces.end(), [&](const cv::Rect& r) { return !near->accepts(r); }),
                   faces.end());
       if (!faces.empty()) {
@@ -50,7 +50,7 @@ bool find_biggest_face(const ExtractionParams& p, cv::Size frame, const MultiSca
       }
       if (near_only) return false;
     }
-    if (first.empty()) first = cuda::cascade::group_hits(hits, p.face_min_neighbors, frame);
+    if (first.empty()) first = detail::cascade::group_hits(hits, p.face_min_neighbors, frame);
     return false;
   };
   if (chosen_near) *chosen_near = false;
@@ -140,9 +140,9 @@ class HostCascadeDetector final : public FaceDetector {
 
 std::unique_ptr<FaceDetector> make_host_face_detector(const ExtractionParams& p) {
   if (!p.face_track || p.plain || p.face_track_every <= 1) return std::make_unique<HostCascadeDetector>(p);
-  cuda::cascade::Cascade cascade;
+  detail::cascade::Cascade cascade;
   try {
-    cascade = cuda::cascade::read_cascade(cascade_path(p));
+    cascade = detail::cascade::read_cascade(cascade_path(p));
   } catch (const Error&) {
     // A cascade the port cannot scan exactly (LBP, tilted features): OpenCV's whole-frame searches
     // only (HostCascadeDetector says so when the file is missing or unreadable).

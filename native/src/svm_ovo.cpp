@@ -2,7 +2,7 @@
 // svm_predict_values, svm_predict, svm_predict_probability, sigmoid_predict, multiclass_probability.
 // The arithmetic follows libsvm's operation by operation (this file is built without contraction
 // into fused multiply-adds), so equal inputs give libsvm's results bit for bit.
-#include "svm_ovo.hpp"
+#include "sasl/detail/svm_ovo.hpp"
 
 #include <svm.h>
 

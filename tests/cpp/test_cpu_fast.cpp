@@ -31,10 +31,10 @@
 #include <opencv2/imgproc.hpp>
 #include <opencv2/objdetect.hpp>
 
-#include "../../native/src/cascade_scan.hpp"
-#include "../../native/src/face_tracker.hpp"
-#include "../../native/src/fused_pixels.hpp"
-#include "../../native/src/task_pool.hpp"
+#include "sasl/detail/cascade_scan.hpp"
+#include "face_tracker.hpp"
+#include "fused_pixels.hpp"
+#include "task_pool.hpp"
 #include "sasl/analysis.hpp"
 #include "sasl/error.hpp"
 #include "sasl/extract.hpp"
@@ -44,7 +44,7 @@
 
 using namespace sasl;
 namespace fs = std::filesystem;
-namespace cc = sasl::cuda::cascade;
+namespace cc = sasl::detail::cascade;
 
 namespace {
 

@@ -47,9 +47,9 @@
 #include "test_paths.hpp"
 
 #ifdef SASL_HAVE_CUDA
-#include "cuda_backend.hpp"
+#include "sasl/cuda_backend.hpp"
 #endif
-#include "../../cuda/pixel_ops.hpp"  // px::block_mean: the area kernel's arithmetic, for the mismatch report
+#include "sasl/detail/pixel_ops.hpp"  // px::block_mean: the area kernel's arithmetic, for the mismatch report
 #ifdef SASL_HAVE_ZLIB
 #include <zlib.h>
 #endif

@@ -19,7 +19,7 @@
 #include "test_paths.hpp"
 
 #ifdef SASL_HAVE_CUDA
-#include "cuda_backend.hpp"
+#include "sasl/cuda_backend.hpp"
 #endif
 
 using namespace sasl;

@@ -1,4 +1,4 @@
-// The CUDA backend's per-pixel arithmetic (cuda/pixel_ops.hpp), run on the host, against OpenCV's
+// The CUDA backend's per-pixel arithmetic (sasl/detail/pixel_ops.hpp), run on the host, against OpenCV's
 // CPU functions: the kernels run exactly this code, so these tests pin down that the GPU computes
 // what OpenCV computes, on any machine (no GPU needed). Also the host-side pieces the backend adds
 // (the skin hue table, the integer-ratio area resize test) and the morphology identities it uses.
@@ -16,7 +16,7 @@
 #include <opencv2/imgproc.hpp>
 #include <opencv2/video/background_segm.hpp>
 
-#include "../../cuda/pixel_ops.hpp"
+#include "sasl/detail/pixel_ops.hpp"
 #include "sasl/error.hpp"
 #include "sasl/params.hpp"
 #include "sasl/stages.hpp"

@@ -16,7 +16,7 @@
 
 #include "sasl/analysis.hpp"
 #include "sasl/error.hpp"
-#include "pipeline.hpp"
+#include "sasl/detail/pipeline.hpp"
 #include "sasl/model.hpp"
 
 namespace {

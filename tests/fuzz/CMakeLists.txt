@@ -7,8 +7,7 @@
 #   fuzz_frames    a tiny video (size, preset, BGR pixels) -> the CPU extractor, frame by frame
 foreach(name model labels features frames)
   add_executable(fuzz_${name} fuzz_${name}.cpp ${PROJECT_SOURCE_DIR}/tests/sanitizers/sanitizer_options.cpp)
-  target_link_libraries(fuzz_${name} PRIVATE sasl_core)
-  target_include_directories(fuzz_${name} PRIVATE ${PROJECT_SOURCE_DIR}/native/src)
+  target_link_libraries(fuzz_${name} PRIVATE sasl_core_internals)
   target_compile_definitions(fuzz_${name} PRIVATE
     SASL_LSAN_SUPPRESSIONS="${PROJECT_SOURCE_DIR}/tests/sanitizers/lsan.supp"
     SASL_FUZZ_TINY_CASCADE="${CMAKE_CURRENT_SOURCE_DIR}/tiny_cascade.xml")

@@ -86,7 +86,9 @@ struct DeviceInfo {
 
 std::vector<std::string> available_backends();         // "cpu" always; "cuda" when built and a device works
 std::vector<DeviceInfo> cuda_devices();                // empty without CUDA
-bool cuda_built();                                     // compiled with the CUDA toolkit
+// Whether the program has the CUDA backend: linked in and registered (sasl/cuda_backend.hpp,
+// register_cuda_backend(); the CLI and the Python module do this in builds with CUDA).
+bool cuda_built();
 std::unique_ptr<Backend> make_backend(const std::string& name);  // throws sasl::Error
 
 // The feature vector libsvm sees: the image row-major, scaled to [0,1].

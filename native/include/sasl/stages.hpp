@@ -55,7 +55,7 @@ cv::Mat feature_image(cv::Mat& cleaned, const cv::Rect& face_used, cv::Point shi
 bool area_resize_is_block_mean(cv::Size src, int width, int height, int& block_x, int& block_y);
 // True when cv::resize(INTER_AREA) from src to width x height takes OpenCV's general area path
 // (resizeArea_: a downscale along both axes whose ratios are not both integers); the CUDA backend
-// computes that path on the device (cuda/pixel_ops.hpp, general_area_pixel).
+// computes that path on the device (sasl/detail/pixel_ops.hpp, general_area_pixel).
 bool area_resize_is_general(cv::Size src, int width, int height);
 
 }  // namespace sasl::stages

@@ -1,5 +1,6 @@
-// Internal to the face detector (cascade_xml.cpp, face_detect.cu): a Haar cascade in flat arrays and
-// the evaluation of one detection window, written once for the host port and the CUDA kernel.
+// A Haar cascade in flat arrays and the evaluation of one detection window, written once for the
+// host cascade scan (cascade_scan.hpp, the CPU backend's face search) and the CUDA kernel
+// (cuda/face_detect.cu).
 //
 // Everything here mirrors OpenCV 4.6's CPU path (modules/objdetect/src/cascadedetect.{hpp,cpp}):
 // HaarEvaluator::setWindow (variance normalisation), HaarEvaluator::OptFeature::calc and
@@ -11,12 +12,11 @@
 // No CUDA or OpenCV headers: this file compiles with g++ and nvcc alike.
 #pragma once
 #include <cmath>
-
-#include "rounded_math.hpp"
 #include <cstddef>
 #include <cstdint>
-#include <memory>
 #include <vector>
+
+#include "sasl/detail/rounded_math.hpp"
 
 #if defined(__CUDACC__)
 #define SASL_HD __host__ __device__ __forceinline__
@@ -24,9 +24,7 @@
 #define SASL_HD inline
 #endif
 
-namespace sasl {
-namespace cuda {
-namespace cascade {
+namespace sasl::detail::cascade {
 
 // OpenCV: CascadeClassifierImpl::Data::Stage, with the threshold already lowered by
 // THRESHOLD_EPS = 1e-5f in float, as Data::read does.
@@ -118,8 +116,8 @@ SASL_HD int evaluate_window(const View& c, const int* sum, const uint32_t* sq) {
 }
 
 // ---------------------------------------------------------------------------------------------
-// Host-side pieces shared by cascade_xml.cpp (loading, host port, CascadeDetector) and
-// face_detect.cu (the GPU runner). Host code only below.
+// Host-side pieces shared by the host scan (cascade_scan.cpp), the GPU detector's host half
+// (cuda/cascade_xml.cpp) and its GPU runner (cuda/face_detect.cu). Host code only below.
 
 // A Haar feature as read from the XML: up to three weighted rectangles in window coordinates.
 struct FeatureRects {
@@ -176,36 +174,4 @@ struct Hit {
   int layer, x, y;  // window position in the layer's (resized) pixels
 };
 
-// The GPU half of CascadeDetector (face_detect.cu). Keeps device copies of the cascade and buffers
-// for one image size; a detector uses one runner from one thread at a time.
-class GpuRunner {
- public:
-  explicit GpuRunner(const Cascade& cascade);  // uploads the cascade; throws sasl::Error
-  ~GpuRunner();
-  GpuRunner(const GpuRunner&) = delete;
-  GpuRunner& operator=(const GpuRunner&) = delete;
-
-  void set_stream(void* cuda_stream);  // a cudaStream_t; nullptr = the default stream
-
-  // Sizes the buffers for these layers and returns pinned host memory for the resized 8-bit
-  // layers: layer i's row r starts at host + (row_offset(i) + r) * stride().
-  uint8_t* prepare(const std::vector<Layer>& layers);
-  size_t stride() const;
-  size_t row_offset(int layer) const;
-
-  // Uploads the layers, builds the integral images, evaluates every window and applies the
-  // row-wise skip rule of the CPU scan. Hits come back sorted by (layer, y, x), the order a
-  // single-threaded OpenCV scan produces them.
-  std::vector<Hit> run();
-
-  // Copies a device image (pitch in bytes) into host memory (step in bytes).
-  void download(const uint8_t* device, int width, int height, size_t pitch, uint8_t* host, size_t host_step);
-
- private:
-  struct Impl;
-  std::unique_ptr<Impl> impl_;
-};
-
-}  // namespace cascade
-}  // namespace cuda
-}  // namespace sasl
+}  // namespace sasl::detail::cascade

@@ -4,7 +4,8 @@
 // (FrameStages) and a face detector (FaceDetector); run_frame() calls them in one fixed order, so
 // the CPU and CUDA backends take the same decisions from the same intermediate results.
 //
-// Internal to the native library and the CUDA backend (cuda/ includes it); not installed.
+// Part of sasl_detail (shared by the backends, not installed); defined in sasl_core
+// (native/src/pipeline.cpp).
 #pragma once
 #include <deque>
 #include <functional>

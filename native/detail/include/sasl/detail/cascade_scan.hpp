@@ -1,21 +1,22 @@
 // OpenCV 4.6's CPU Haar cascade scan on the host, bit for bit: reading the cascade XML, planning the
 // scales as detectMultiScale plans them, and scanning the windows of a whole frame or only those
-// inside a region. The window evaluation is the port in cuda/face_cascade.hpp (plain C++, shared
-// with the GPU kernel and tested against OpenCV there); this file is host code in every build, so
-// that the CPU backend's face tracking (face_tracker.cpp) can scan the region around the previous
-// face and get exactly the hits the whole-frame scan finds in that region. The GPU detector
+// inside a region. The window evaluation is the port in face_cascade.hpp (plain C++, shared with the
+// GPU kernel and tested against OpenCV there); this is host code in every build, so that the CPU
+// backend's face tracking (native/src/face_tracker.cpp) can scan the region around the previous face
+// and get exactly the hits the whole-frame scan finds in that region. The GPU detector
 // (cuda/cascade_xml.cpp) uses the same reading, planning and scanning.
 //
-// Internal to the native library and the CUDA backend; not installed.
+// Part of sasl_detail (shared by the backends, not installed); defined in sasl_core
+// (native/src/cascade_scan.cpp).
 #pragma once
 #include <string>
 #include <vector>
 
 #include <opencv2/core.hpp>
 
-#include "../../cuda/face_cascade.hpp"
+#include "sasl/detail/face_cascade.hpp"
 
-namespace sasl::cuda::cascade {
+namespace sasl::detail::cascade {
 
 // Reads a new-format (traincascade) or old-format (opencv-haar-classifier) HAAR cascade as
 // OpenCV's reader does. Throws sasl::Error when it is missing, unreadable or unsupported (LBP,
@@ -66,4 +67,4 @@ bool layer_touches(const Cascade& c, cv::Size frame, const Layer& l, const cv::R
 void scan_layer_part(const Cascade& c, cv::Size frame, const cv::Mat& resized, const Layer& l, const cv::Rect& region,
                      int part, int parts, ScanBuffers& buffers, std::vector<cv::Rect>& hits);
 
-}  // namespace sasl::cuda::cascade
+}  // namespace sasl::detail::cascade

@@ -1,13 +1,15 @@
-// The CUDA backend, as host code sees it: no CUDA headers here. native/src/backends.cpp registers it
-// as "cuda" when the build has CUDA (SASL_HAVE_CUDA) and a device answers.
+// The CUDA backend (sasl_cuda), as host code sees it: no CUDA headers here. A program that links
+// sasl_cuda calls register_cuda_backend() once at start-up; make_backend("cuda") and the other
+// backend functions of sasl/extract.hpp then offer it whenever a device answers.
 //
 // What runs where (see cuda_backend.cpp for the design):
 //   GPU   BGR -> grey, frame differencing against a ring of grey frames (or the Gaussian-mixture
 //         model), motion dilation, skin (HSV, hue table, saturation/value gate) AND motion,
-//         erode / open / dilate, alignment shift, pixel counts, 40x30 area resize
-//   host  face detection (OpenCV's cascade on the downloaded grey frame, until the GPU cascade is
-//         swapped in), the nose-patch hue histogram (a 256-entry table), the shared per-frame
-//         decisions (native/src/pipeline.hpp); the area resize for ratios OpenCV does not treat
+//         erode / open / dilate, alignment shift, pixel counts, 40x30 area resize; with
+//         CudaOptions::gpu_faces (or the gpu_faces parameter), face detection too
+//   host  face detection otherwise (the CPU backend's detector on the downloaded grey frame: the
+//         same faces), the nose-patch hue histogram (a 256-entry table), the shared per-frame
+//         decisions (sasl/detail/pipeline.hpp); the area resize for ratios OpenCV does not treat
 //         as integer block means
 #pragma once
 #include <memory>
@@ -32,6 +34,10 @@ struct CudaOptions {
 // Throws sasl::Error with one clear line when CUDA cannot be used (no device, device too old,
 // driver problem).
 std::unique_ptr<Backend> make_cuda_backend(const CudaOptions& options = {});
+
+// Registers the backend as "cuda" / "cuda:N" with the core's backend registry
+// (sasl/detail/backend_registry.hpp), with the default CudaOptions on device N. Idempotent.
+void register_cuda_backend();
 
 // Single kernels on host images, for the tests (each throws sasl::Error without a usable device).
 namespace cuda_kernels {

@@ -1,9 +1,11 @@
 // What libsvm's C-SVC prediction needs besides the kernel values, copied out of an svm_model, and
 // libsvm's post-processing of decision values: the one-vs-one vote and the probability estimates
 // (svm_predict_values' sums, sigmoid_predict and multiclass_probability, ported from libsvm 3.24's
-// svm.cpp). One copy for the CPU batched SVM (batched_svm.cpp) and the GPU SVM (cuda/svm_gpu.cu).
+// svm.cpp). One copy for the CPU batched SVM (native/src/batched_svm.cpp) and the GPU SVM
+// (cuda/svm_gpu.cu).
 //
-// Private to native/ and cuda/ (no libsvm header: the model is only read in the constructor).
+// Part of sasl_detail (shared by the backends, not installed); defined in sasl_core
+// (native/src/svm_ovo.cpp). No libsvm header: the model is only read in the constructor.
 #pragma once
 #include <string>
 #include <vector>

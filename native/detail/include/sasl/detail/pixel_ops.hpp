@@ -17,7 +17,7 @@
 //
 // No CUDA or OpenCV headers.
 #pragma once
-#include "rounded_math.hpp"
+#include "sasl/detail/rounded_math.hpp"
 #include <cstddef>
 #include <cstdint>
 
