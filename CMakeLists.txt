@@ -99,6 +99,7 @@ endif()
 # The layers, bottom up (docs/design.md, "Layers"): sasl_detail and sasl_core, the CUDA backend on
 # top of them, then the programs that link the backends.
 include(GNUInstallDirs)
+set(SASL_GENERATED_INCLUDE ${CMAKE_BINARY_DIR}/generated/include)  # headers made by configure_file
 add_subdirectory(native)
 if(SASL_HAVE_CUDA)
   add_subdirectory(cuda)

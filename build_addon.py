@@ -3,8 +3,9 @@
 
     python3 build_addon.py [--python /usr/bin/python3] [--build-dir build] [--no-build] [--out ZIP] [-j N]
 
-The zip (default dist/sasl_avatar-<version>.zip, the version from addon/__init__.py's bl_info)
-holds one folder, sasl_avatar/: the add-on's Python files, its manifest, the avatar builder, the
+The version is CMake's project version (CMakeLists.txt); the add-on's bl_info (addon/__init__.py)
+and manifest (addon/blender_manifest.toml) must carry the same one, or no zip is written. The zip
+(default dist/sasl_avatar-<version>.zip) holds one folder, sasl_avatar/: the add-on's Python files, its manifest, the avatar builder, the
 compiled module under native/sasl/ and, under data/, the default model and OpenCV's frontal-face
 cascade. Install it with Edit > Preferences > Add-ons > Install, or
 bpy.ops.preferences.addon_install(filepath=ZIP).
@@ -13,6 +14,7 @@ import argparse
 import ast
 import glob
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -47,6 +49,33 @@ def addon_version():
             info = ast.literal_eval(node.value)
             return ".".join(str(v) for v in info["version"])
     raise BuildError(f"{path} has no bl_info")
+
+
+def project_version():
+    """The VERSION of project() in CMakeLists.txt: the one version of the product."""
+    path = os.path.join(ROOT, "CMakeLists.txt")
+    m = re.search(r"^project\(\s*\w+\s+VERSION\s+([0-9.]+)", open(path, encoding="utf-8").read(), re.M)
+    if not m:
+        raise BuildError(f"{path} has no project(... VERSION ...)")
+    return m.group(1)
+
+
+def manifest_version():
+    """version = "..." of addon/blender_manifest.toml (Python 3.11's tomllib is not everywhere)."""
+    path = os.path.join(ROOT, "addon", "blender_manifest.toml")
+    m = re.search(r'^version\s*=\s*"([^"]*)"', open(path, encoding="utf-8").read(), re.M)
+    if not m:
+        raise BuildError(f"{path} has no version")
+    return m.group(1)
+
+
+def checked_version():
+    """CMake's project version, once bl_info and the manifest are known to say the same."""
+    version = project_version()
+    for what, v in (("addon/__init__.py bl_info", addon_version()), ("addon/blender_manifest.toml", manifest_version())):
+        if v != version:
+            raise BuildError(f"{what} says version {v}, CMakeLists.txt's project() {version}: make them the same")
+    return version
 
 
 def ext_suffix(python):
@@ -136,7 +165,7 @@ def main(argv=None):
     args = p.parse_args(argv)
     build_dir = os.path.abspath(args.build_dir) if args.build_dir else os.path.join(ROOT, "build")
     try:
-        version = addon_version()
+        version = checked_version()
         out = os.path.abspath(args.out) if args.out else os.path.join(ROOT, "dist", f"{PACKAGE}-{version}.zip")
         if not args.no_build:
             build(build_dir, args.python, args.jobs)

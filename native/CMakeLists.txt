@@ -16,6 +16,9 @@ target_include_directories(sasl_detail INTERFACE ${CMAKE_CURRENT_SOURCE_DIR}/det
                                                  ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(sasl_detail INTERFACE ${OpenCV_LIBS})
 
+# sasl/version.hpp from the project's version, into the build tree.
+configure_file(version.hpp.in ${SASL_GENERATED_INCLUDE}/sasl/version.hpp @ONLY)
+
 add_library(sasl_core STATIC
   src/params.cpp
   src/grid.cpp
@@ -41,8 +44,8 @@ add_library(sasl_core STATIC
   src/bench.cpp
 )
 target_include_directories(sasl_core
-  PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>
-         ${LIBSVM_INCLUDE_DIR}
+  PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> $<BUILD_INTERFACE:${SASL_GENERATED_INCLUDE}>
+         $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}> ${LIBSVM_INCLUDE_DIR}
   PRIVATE src)
 # sasl_detail only while building: an installed sasl_core needs none of its headers.
 target_link_libraries(sasl_core

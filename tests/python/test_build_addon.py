@@ -54,6 +54,15 @@ def test_default_name_carries_the_bl_info_version():
     assert build_addon.addon_version() == bl_version()
 
 
+def test_one_version_everywhere():
+    """CMake's project version is the version: bl_info, the manifest and the built module agree."""
+    version = build_addon.project_version()
+    assert build_addon.checked_version() == version
+    assert bl_version() == version and build_addon.manifest_version() == version
+    header = (BUILD / "generated" / "include" / "sasl" / "version.hpp").read_text()
+    assert f'#define SASL_VERSION "{version}"' in header
+
+
 def test_missing_module_is_refused(tmp_path):
     out = tmp_path / "b.zip"
     r = run("--no-build", "--build-dir", tmp_path / "no_build_here", "--out", out)
