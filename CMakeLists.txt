@@ -116,3 +116,29 @@ endif()
 if(SASL_FUZZ)
   add_subdirectory(tests/fuzz)
 endif()
+
+# Installation: the public library (sasl_core; sasl_cuda too in builds with CUDA), its headers, the
+# CLI and a CMake package, so that another project can find_package(sasl_avatar) and link
+# sasl::sasl_core. sasl_detail and the tests' targets stay in the build tree.
+set(SASL_INSTALL_TARGETS sasl_core sasl)
+if(SASL_HAVE_CUDA)
+  list(APPEND SASL_INSTALL_TARGETS sasl_cuda)
+endif()
+install(TARGETS ${SASL_INSTALL_TARGETS} EXPORT sasl_avatarTargets
+  ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
+  RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+install(DIRECTORY native/include/sasl DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+install(FILES ${SASL_GENERATED_INCLUDE}/sasl/version.hpp DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/sasl)
+if(SASL_HAVE_CUDA)
+  install(DIRECTORY cuda/include/sasl DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+endif()
+install(FILES LICENSE DESTINATION ${CMAKE_INSTALL_DOCDIR})
+
+include(CMakePackageConfigHelpers)
+set(SASL_CMAKE_DIR ${CMAKE_INSTALL_LIBDIR}/cmake/sasl_avatar)
+install(EXPORT sasl_avatarTargets NAMESPACE sasl:: DESTINATION ${SASL_CMAKE_DIR})
+configure_package_config_file(cmake/sasl_avatarConfig.cmake.in ${CMAKE_BINARY_DIR}/sasl_avatarConfig.cmake
+  INSTALL_DESTINATION ${SASL_CMAKE_DIR})
+write_basic_package_version_file(${CMAKE_BINARY_DIR}/sasl_avatarConfigVersion.cmake COMPATIBILITY SameMinorVersion)
+install(FILES ${CMAKE_BINARY_DIR}/sasl_avatarConfig.cmake ${CMAKE_BINARY_DIR}/sasl_avatarConfigVersion.cmake
+  DESTINATION ${SASL_CMAKE_DIR})
