@@ -179,7 +179,7 @@ TEST(BatchedSvm, ModelsReadFromTextMatchLibsvm) {
 }
 
 TEST(BatchedSvm, BundledDefaultModelOnARealClipMatchesLibsvmAndIsFaster) {
-  // models/default.saslmodel: both wrists, about 40 classes and 1,800 support vectors each; the
+  // models/default.saslmodel: both wrists, 54 classes and about 17,500 support vectors each; the
   // processed frames of a real clip (the SGB-FSS one: 119 frames) and synthetic rows.
   const std::string path = sasl_test::source_dir() + "/models/default.saslmodel";
   if (!fs::exists(path)) GTEST_SKIP() << path << " not found";

@@ -205,7 +205,7 @@ TEST(CudaSvmHost, AgreesWithTheWristModel) {
 }
 
 TEST(CudaSvmHost, BundledDefaultModelEqualsLibsvm) {
-  // models/default.saslmodel: both wrists, tens of classes, about two thousand support vectors.
+  // models/default.saslmodel: both wrists, 54 classes, about 17,500 support vectors each.
   const std::string path = sasl_test::source_dir() + "/models/default.saslmodel";
   if (!std::filesystem::exists(path)) GTEST_SKIP() << path << " not found";
   const sasl::WristModel model = sasl::WristModel::load(path);
