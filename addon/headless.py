@@ -41,7 +41,7 @@ from importlib import import_module  # noqa: E402
 
 bridge = import_module(addon.__name__ + ".bridge")
 animate = import_module(addon.__name__ + ".core.animate")
-properties = import_module(addon.__name__ + ".properties")
+settings = import_module(addon.__name__ + ".settings")
 operators = import_module(addon.__name__ + ".operators")
 
 
@@ -261,7 +261,7 @@ def settings(args):
         if not sep:
             raise bridge.NativeError(f"--set needs NAME=VALUE, got '{kv}'")
         values[name] = value
-    unknown = set(values) - {p["name"] for p in properties.PARAM_TABLE} - {"preset"}
+    unknown = set(values) - {p["name"] for p in settings.PARAM_TABLE} - {"preset"}
     if unknown:
         raise bridge.NativeError("unknown parameter " + ", ".join(sorted(unknown)))
     return model, values
@@ -287,9 +287,9 @@ def write_outputs(video, stem, args, parts, result=None):
     model, values = settings(args)
     s.model = model
     s.interpolation = args.interpolation
-    properties.set_param_values(s.params, values)
+    settings.set_param_values(s.params, values)
     decoder = decoder_settings(args)
-    properties.set_param_values(s.decoder, decoder, properties.DECODER_TABLE)  # kept in the .blend
+    settings.set_param_values(s.decoder, decoder, settings.DECODER_TABLE)  # kept in the .blend
     if result is None:
         backend = args.backend if args.backend in bridge.available_backends() else None
         if backend is None:
@@ -297,7 +297,7 @@ def write_outputs(video, stem, args, parts, result=None):
                   flush=True)
             backend = "cpu"
         progress = Progress(stem, "analysing")
-        result = bridge.analyse(s.video, model, properties.param_values(s.params), args.preset or "", backend,
+        result = bridge.analyse(s.video, model, settings.param_values(s.params), args.preset or "", backend,
                                 progress=progress, csv_out=parts["csv"], decoder=decoder)
     summary = animate.apply_result(bpy.context, s, result, s.video)
     with blender_output_quiet(args.verbose):  # Blender names the hidden part file it saves
@@ -321,8 +321,8 @@ def run_batch(args, out_dir):
     model, values = settings(args)
     # The parameters as the panel would hold them (the property group's values), for every video.
     s = fresh_scene().sasl
-    properties.set_param_values(s.params, values)
-    params = properties.param_values(s.params)
+    settings.set_param_values(s.params, values)
+    params = settings.param_values(s.params)
     decoder = decoder_settings(args)
     csv_parts = [output_paths(v, args, out_dir)[2]["csv"] for v in args.videos]
 

@@ -7,58 +7,12 @@ import bpy
 from bpy.props import BoolProperty, IntProperty
 
 from . import bridge
-from .core import animate, confidence, live, preview, signer
+from .core import animate, confidence, live, signer
 from .core.job import AnalysisJob, SignerJob, abandon, wait_abandoned
-from .properties import decoder_values, param_values, set_param_values
-
-ADDON_ID = __package__
-
-
-def prefs(context):
-    addon = context.preferences.addons.get(ADDON_ID)
-    return addon.preferences if addon else None
-
-
-def resolve_path(path, what):
-    """A panel path as an absolute path. '//' paths are relative to the .blend file: in a file that
-    was never saved they have no folder (bpy.path.abspath would quietly make them relative to
-    Blender's working folder), so they are refused with a message instead."""
-    if not path:
-        return ""
-    if path.startswith("//") and not bpy.data.filepath:
-        raise bridge.NativeError(f"the {what} '{path}' is relative to the .blend file, which has not been saved "
-                                 f"yet: save the file first or choose the {what} with an absolute path")
-    return os.path.normpath(bpy.path.abspath(path))
-
-
-def resolve_model(context, settings):
-    if settings.model:
-        return resolve_path(settings.model, "model")
-    p = prefs(context)
-    if p is not None and p.model_path:
-        return resolve_path(p.model_path, "model")
-    return bridge.default_model_path()
-
-
-def chosen_backend(settings, preferences):
-    """The scene's backend; where the scene never chose one, the add-on preferences' default."""
-    if preferences is not None and not settings.is_property_set("backend"):
-        return preferences.backend
-    return settings.backend
-
-
-def resolve_backend(operator, settings):
-    """The chosen backend, or CPU with a warning where it cannot run here. The list offers only the
-    backends the module reports; a file saved where CUDA worked keeps CUDA's value, which reads as
-    '' on a machine without a CUDA device."""
-    backend = chosen_backend(settings, prefs(bpy.context))
-    if backend in bridge.available_backends():
-        return backend
-    if operator:
-        what = f"backend {backend.upper()}" if backend else "the backend saved in this file (CUDA)"
-        operator.report({'WARNING'}, f"{what} is not available here ({bridge.cuda_missing_reason()}): using CPU")
-    return "cpu"
-
+from .core.live import live_take
+from .core.preview import run_preview, schedule_live_preview
+from .settings import (decoder_values, live_source, param_values, resolve_backend, resolve_model, resolve_path,
+                       set_param_values)
 
 class Inputs:
     """Everything one analysis needs, checked up front so errors come before any work."""
@@ -437,35 +391,6 @@ class SASL_OT_train_signer(JobModal, bpy.types.Operator):
         return ret
 
 
-def run_preview(context, operator=None):
-    s = context.scene.sasl
-    video = resolve_path(s.video, "video")
-    model = resolve_model(context, s)
-    frame = max(0, context.scene.frame_current - context.scene.frame_start)
-    params = param_values(s.params)
-    stages = bridge.stage_images(video, frame, params, s.preset, model if os.path.isfile(model) else "",
-                                 resolve_backend(operator, s))
-    s.preview_note = preview.explain(stages, params, frame)
-    return preview.show_stages(stages), stages
-
-
-# Scene name -> its running live take (the panel shows its figures; Stop ends it).
-_live_takes = {}
-
-
-def live_take(scene):
-    return _live_takes.get(scene.name)
-
-
-def live_source(settings):
-    """The Live source field as the module takes it: a camera number or URL as typed, a file path
-    resolved (// is relative to the .blend)."""
-    text = settings.live_source.strip()
-    if not text or text.isdigit() or "://" in text:
-        return text
-    return resolve_path(text, "live source")
-
-
 class SASL_OT_go_live(bpy.types.Operator):
     """Drive the wrist targets from a camera, a stream or a video file played live; Esc or Stop ends it"""
     bl_idname = "sasl.go_live"
@@ -496,7 +421,7 @@ class SASL_OT_go_live(bpy.types.Operator):
         except (bridge.NativeError, animate.AnimateError) as e:
             self.report({'ERROR'}, str(e))
             return {'CANCELLED'}
-        _live_takes[context.scene.name] = self
+        live.start_take(context.scene.name, self)
         self._stop = False
         wm = context.window_manager
         self._timer = wm.event_timer_add(1.0 / 60.0, window=context.window)  # the viewport's rate
@@ -528,7 +453,7 @@ class SASL_OT_go_live(bpy.types.Operator):
         if self._timer is not None and context.window_manager is not None:
             context.window_manager.event_timer_remove(self._timer)
         self._timer = None
-        _live_takes.pop(self._take.scene_name, None)
+        live.end_take(self._take.scene_name)
         stats, keyed = self._take.finish()
         redraw_sidebars(context)
         message = (f"live take: {stats['analysed']} frames analysed, {stats['dropped']} dropped, latency median "
@@ -571,30 +496,6 @@ class SASL_OT_preview(bpy.types.Operator):
         cells = f"cells R {stages['right_cell']} L {stages['left_cell']}" if stages["processed"] else "not processed"
         self.report({'INFO'}, f"{len(images)} stage images; {stages['moving_pixels']} moving pixels; {cells}")
         return {'FINISHED'}
-
-
-_preview_pending = False
-
-
-def schedule_live_preview():
-    """Debounced refresh after a parameter change (each slider step would otherwise re-run it)."""
-    global _preview_pending
-    ctx = bpy.context
-    scene = getattr(ctx, "scene", None)
-    if scene is None or not hasattr(scene, "sasl") or not scene.sasl.live_preview or _preview_pending:
-        return
-    _preview_pending = True
-
-    def refresh():
-        global _preview_pending
-        _preview_pending = False
-        try:
-            run_preview(bpy.context)
-        except bridge.NativeError as e:
-            print("sasl preview:", e)
-        return None
-
-    bpy.app.timers.register(refresh, first_interval=0.3)
 
 
 @bpy.app.handlers.persistent

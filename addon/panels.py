@@ -3,9 +3,10 @@ import textwrap
 
 import bpy
 
-from . import bridge, properties
-from .operators import chosen_backend, live_take, prefs
+from . import bridge, settings
 from .core import live, preview
+from .core.live import live_take
+from .settings import chosen_backend, prefs
 
 GROUPS = [("face", "Face detection"), ("skin", "Skin"), ("motion", "Motion"), ("gate", "Motion gate"),
           ("morphology", "Morphology"), ("features", "Alignment and features"), ("speed", "Speed")]
@@ -199,13 +200,13 @@ class SASL_PT_decoder(SidebarPanel, bpy.types.Panel):
     def draw(self, context):
         d = getattr(context.scene.sasl, "decoder", None)
         col = split_column(self.layout)
-        if d is None or not properties.DECODER_TABLE:
+        if d is None or not settings.DECODER_TABLE:
             col.label(text="Needs the native module", icon='ERROR')
             return
         col.prop(d, "decoder")
         # Only the chosen decoder's own parameters: the motion prior's, or the majority window.
         prefix = {"viterbi": "prior_", "posterior": "prior_", "smooth": "smooth_"}.get(d.decoder)
-        for p in properties.DECODER_TABLE:
+        for p in settings.DECODER_TABLE:
             if prefix and p["name"].startswith(prefix):
                 col.prop(d, p["name"], text=p["name"][len(prefix):].capitalize())
 
@@ -223,7 +224,7 @@ def _group_panel(group, label):
     def draw(self, context):
         params = context.scene.sasl.params
         col = split_column(self.layout)
-        for p in properties.PARAM_TABLE:
+        for p in settings.PARAM_TABLE:
             if p["group"] == group:
                 col.prop(params, p["name"], text=short_label(p["name"], group))
 

@@ -9,6 +9,8 @@ from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProp
 
 from . import bridge
 from .core.keyframes import INTERPOLATIONS
+from .core.preview import schedule_live_preview
+from .settings import DECODER_TABLE, PARAM_TABLE, resolve_model, set_param_values
 
 PRESETS = [("default", "Default", "The thesis's `mod` plus the adjustments real footage needs"),
            ("mod", "Mod (Brown)", "The thesis's modified method, literally"),
@@ -35,8 +37,7 @@ def _backend_items(self, context):
 
 
 def _schedule_preview(self, context):
-    from . import operators  # late: operators imports this module
-    operators.schedule_live_preview()
+    schedule_live_preview()
 
 
 def _load_preset(self, context):
@@ -57,7 +58,6 @@ def _load_model_params(self, context):
     """A model carries the parameters it was trained with (the bundled one looks 6 frames back, not
     the preset's 2): choosing a model puts them in the panel. A model that cannot be read is left
     to the analysis to report."""
-    from .operators import resolve_model  # operators imports this module
     try:
         path = resolve_model(context, self)
         values = bridge.model_header_params(path)
@@ -128,6 +128,50 @@ def _table_annotations(table, defaults, update):
     return ann, table
 
 
+# The layout of the settings a .blend file stores. A file saved before the number was stored reads
+# 0. MIGRATIONS[n] takes one scene's settings from version n to n + 1 (it may read the old values
+# from settings.get(name), the raw stored ID properties, where a property was renamed or removed).
+SETTINGS_VERSION = 1
+MIGRATIONS = {
+    0: lambda settings: None,  # version 0 stored the same properties as version 1
+}
+
+
+def migrate(settings):
+    """Brings one scene's stored settings to SETTINGS_VERSION; True where anything was done. Settings
+    from a newer add-on are left as they are."""
+    version = settings.data_version
+    if version >= SETTINGS_VERSION:
+        return False
+    while version < SETTINGS_VERSION:
+        MIGRATIONS[version](settings)
+        version += 1
+    settings.data_version = SETTINGS_VERSION
+    return True
+
+
+@bpy.app.handlers.persistent
+def _migrate_loaded_file(*_args):
+    """load_post: every scene of the file just loaded to the current settings version."""
+    for scene in bpy.data.scenes:
+        settings = getattr(scene, "sasl", None)
+        if settings is not None:
+            migrate(settings)
+
+
+@bpy.app.handlers.persistent
+def _stamp_settings_version(*_args):
+    """save_pre: scenes made since the file was loaded (version 0, their values already current)
+    are saved with the current version, so that loading them again migrates nothing."""
+    for scene in bpy.data.scenes:
+        settings = getattr(scene, "sasl", None)
+        if settings is not None and settings.data_version == 0:
+            settings.data_version = SETTINGS_VERSION
+
+
+_HANDLERS = (("load_post", _migrate_loaded_file), ("save_pre", _stamp_settings_version))
+
+
 def _remark_doubtful(settings, context):
     from .core import confidence
     settings.result.doubtful = confidence.remark_scene(settings.id_data)
@@ -158,10 +202,8 @@ class SASL_PG_result(bpy.types.PropertyGroup):
                                              "differ from the SVMs' own")
 
 
-SASL_PG_params = None  # built in register(), from the native parameter table
-PARAM_TABLE = []
-SASL_PG_decoder = None  # the same from the temporal decoder's table
-DECODER_TABLE = []
+SASL_PG_params = None  # built in register(), from the native parameter table (settings.PARAM_TABLE)
+SASL_PG_decoder = None  # the same from the temporal decoder's table (settings.DECODER_TABLE)
 
 
 class SASL_PG_settings(bpy.types.PropertyGroup):
@@ -214,39 +256,19 @@ class SASL_PG_settings(bpy.types.PropertyGroup):
     corrections: CollectionProperty(type=SASL_PG_correction, name="Corrected frames",
                                     description="Frames whose wrist positions were set by hand, for the signer model")
     corrections_index: IntProperty(name="Corrected frame", default=0, min=0)
-
-
-def param_values(params, table=None):
-    """The panel's parameters (or the decoder's, with DECODER_TABLE) as the text values the native
-    module takes."""
-    out = {}
-    for p in PARAM_TABLE if table is None else table:
-        v = getattr(params, p["name"])
-        out[p["name"]] = ("true" if v else "false") if p["kind"] == "bool" else repr(v) if p["kind"] == "float" else str(v)
-    return out
-
-
-def decoder_values(decoder):
-    return param_values(decoder, DECODER_TABLE)
-
-
-def set_param_values(params, values, table=None):
-    for p in PARAM_TABLE if table is None else table:
-        if p["name"] not in values:
-            continue
-        v = values[p["name"]]
-        kind = p["kind"]
-        setattr(params, p["name"], v == "true" if kind == "bool" else int(v) if kind == "int"
-                else float(v) if kind == "float" else v)
+    data_version: IntProperty(name="Settings version", default=0, min=0, options={'HIDDEN'},
+                              description="The layout these settings were saved in (see SETTINGS_VERSION)")
 
 
 def register():
-    global SASL_PG_params, PARAM_TABLE, SASL_PG_decoder, DECODER_TABLE
-    ann, PARAM_TABLE = _param_annotations()
+    global SASL_PG_params, SASL_PG_decoder
+    ann, table = _param_annotations()
+    PARAM_TABLE[:] = table
     SASL_PG_params = type("SASL_PG_params", (bpy.types.PropertyGroup,), {"__annotations__": ann})
     bpy.utils.register_class(SASL_PG_params)
     SASL_PG_settings.__annotations__["params"] = PointerProperty(type=SASL_PG_params)
-    ann, DECODER_TABLE = _decoder_annotations()
+    ann, table = _decoder_annotations()
+    DECODER_TABLE[:] = table
     SASL_PG_decoder = type("SASL_PG_decoder", (bpy.types.PropertyGroup,), {"__annotations__": ann})
     bpy.utils.register_class(SASL_PG_decoder)
     SASL_PG_settings.__annotations__["decoder"] = PointerProperty(type=SASL_PG_decoder)
@@ -254,9 +276,15 @@ def register():
     bpy.utils.register_class(SASL_PG_correction)
     bpy.utils.register_class(SASL_PG_settings)
     bpy.types.Scene.sasl = PointerProperty(type=SASL_PG_settings)
+    for name, fn in _HANDLERS:
+        getattr(bpy.app.handlers, name).append(fn)
 
 
 def unregister():
+    for name, fn in _HANDLERS:
+        handlers = getattr(bpy.app.handlers, name)
+        while fn in handlers:
+            handlers.remove(fn)
     del bpy.types.Scene.sasl
     bpy.utils.unregister_class(SASL_PG_settings)
     bpy.utils.unregister_class(SASL_PG_correction)

@@ -22,6 +22,23 @@ def cameras():
     return sorted(int(n[5:]) for n in names if n.startswith("video") and n[5:].isdigit())
 
 
+# Scene name -> what drives its running take (the Go live operator: stop() ends it, _take is its
+# LiveTake): the panel shows the take's figures, Stop ends it.
+_takes = {}
+
+
+def live_take(scene):
+    return _takes.get(scene.name)
+
+
+def start_take(scene_name, driver):
+    _takes[scene_name] = driver
+
+
+def end_take(scene_name):
+    _takes.pop(scene_name, None)
+
+
 def median(values):
     v = sorted(values)
     return v[len(v) // 2] if v else 0.0

@@ -1,7 +1,12 @@
-"""Stage images of one frame as Blender images, with the wrist grid and predicted cells drawn."""
+"""Stage images of one frame as Blender images, with the wrist grid and predicted cells drawn, and
+their refresh after a parameter or frame change (Live preview)."""
+import os
+
 import bpy
 import numpy as np
 
+from .. import bridge
+from ..settings import param_values, resolve_backend, resolve_model, resolve_path
 from .mapping import COLS, ORIGIN_LEFT, ORIGIN_UP, ROWS
 
 STAGES = [("face", "1 face"), ("skin", "2 skin"), ("motion", "3 motion"), ("moving_skin", "4 moving skin"),
@@ -95,3 +100,41 @@ def explain(stages, params, frame):
                 else f"Not processed: frame {frame + 1} has no frame {span} back to compare with.")
     return (f"Not processed: {stages['moving_pixels']} moving pixels, too few for the motion gate "
             f"(min_motion_pixels); the avatar holds the last processed frame's pose.")
+
+
+def run_preview(context, operator=None):
+    """The current frame's stage images for the scene's settings: (images, stages). operator, where
+    given, is told when the chosen backend cannot run here."""
+    s = context.scene.sasl
+    video = resolve_path(s.video, "video")
+    model = resolve_model(context, s)
+    frame = max(0, context.scene.frame_current - context.scene.frame_start)
+    params = param_values(s.params)
+    stages = bridge.stage_images(video, frame, params, s.preset, model if os.path.isfile(model) else "",
+                                 resolve_backend(operator, s))
+    s.preview_note = explain(stages, params, frame)
+    return show_stages(stages), stages
+
+
+_preview_pending = False
+
+
+def schedule_live_preview():
+    """Debounced refresh after a parameter change (each slider step would otherwise re-run it)."""
+    global _preview_pending
+    ctx = bpy.context
+    scene = getattr(ctx, "scene", None)
+    if scene is None or not hasattr(scene, "sasl") or not scene.sasl.live_preview or _preview_pending:
+        return
+    _preview_pending = True
+
+    def refresh():
+        global _preview_pending
+        _preview_pending = False
+        try:
+            run_preview(bpy.context)
+        except bridge.NativeError as e:
+            print("sasl preview:", e)
+        return None
+
+    bpy.app.timers.register(refresh, first_interval=0.3)

@@ -16,7 +16,7 @@ addon = common.load_source_addon()
 bridge = common.sub(addon, "bridge")
 animate = common.sub(addon, "core.animate")
 mapping = common.sub(addon, "core.mapping")
-properties = common.sub(addon, "properties")
+settings = common.sub(addon, "settings")
 operators = common.sub(addon, "operators")
 
 scene = bpy.context.scene
@@ -40,11 +40,11 @@ ret = bpy.ops.sasl.animate()
 check(ret == {'FINISHED'}, f"animate returned {ret}")
 
 # The same analysis straight through the bridge (and the native module), same parameters.
-model = operators.resolve_model(bpy.context, s)
+model = settings.resolve_model(bpy.context, s)
 check(os.path.samefile(model, bridge.default_model_path()), f"model {model} is not the bundled default")
-ref = bridge.analyse(video, model, properties.param_values(s.params), s.preset, "cpu")
+ref = bridge.analyse(video, model, settings.param_values(s.params), s.preset, "cpu")
 native = bridge.native().analyse(video, bridge.load_model(model), preset=s.preset,
-                                 params=properties.param_values(s.params))
+                                 params=settings.param_values(s.params))
 processed = [i for i in range(ref["frame_count"]) if ref["processed"][i]]
 n = len(processed)
 check(n > 0, "no processed frames in the test clip")
@@ -118,7 +118,7 @@ s.decoder.decoder = "viterbi"
 s.decoder.prior_sigma = 1.5
 ret = bpy.ops.sasl.animate()
 check(ret == {'FINISHED'}, f"animate with the viterbi decoder returned {ret}")
-dec = bridge.analyse(video, model, properties.param_values(s.params), s.preset, "cpu",
+dec = bridge.analyse(video, model, settings.param_values(s.params), s.preset, "cpu",
                      decoder={"decoder": "viterbi", "prior_sigma": "1.5"})
 check(np.array_equal(dec["svm_right_cell"], ref["right_cell"]), "the decoded result lost the SVMs' own cells")
 changes = sum(int(dec[f"{w}_cell"][i] != ref[f"{w}_cell"][i]) for i in processed for w in ("right", "left"))

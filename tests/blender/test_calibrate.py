@@ -19,7 +19,7 @@ bridge = common.sub(addon, "bridge")
 animate = common.sub(addon, "core.animate")
 mapping = common.sub(addon, "core.mapping")
 confidence = common.sub(addon, "core.confidence")
-properties = common.sub(addon, "properties")
+settings = common.sub(addon, "settings")
 
 scene = bpy.context.scene
 s = scene.sasl
@@ -45,7 +45,7 @@ refused(bpy.ops.sasl.next_correction, "analyse the video first")
 
 check(bpy.ops.sasl.animate() == {'FINISHED'}, "animate failed")
 model = bridge.default_model_path()
-base = bridge.native().analyse(video, bridge.load_model(model), params=properties.param_values(s.params))
+base = bridge.native().analyse(video, bridge.load_model(model), params=settings.param_values(s.params))
 n = int(base["frame_count"])
 processed = np.flatnonzero(base["processed"])
 frame = animate.avatar_frame(s)
@@ -126,7 +126,7 @@ check(os.path.isfile(out), f"no signer model at {out}")
 check(os.path.samefile(bpy.path.abspath(s.model), out), f"the scene's model is {s.model}, not {out}")
 signer_model = bridge.native().Model.load(out)
 check(signer_model.signer_exemplars == 3, f"{signer_model.signer_exemplars} exemplars, want 3")
-again = bridge.native().analyse(video, signer_model, params=properties.param_values(s.params))
+again = bridge.native().analyse(video, signer_model, params=settings.param_values(s.params))
 after = {"R": keyed_cells(right, "R"), "L": keyed_cells(left, "L")}
 for side, w in (("R", "right"), ("L", "left")):
     want = {int(i) + 1: int(again[f"{w}_cell"][i]) for i in np.flatnonzero(again["processed"])}

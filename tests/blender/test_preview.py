@@ -17,7 +17,7 @@ video_frame = int(argv[1]) if len(argv) > 1 else 60
 addon = common.load_source_addon()
 preview = common.sub(addon, "core.preview")
 bridge = common.sub(addon, "bridge")
-properties = common.sub(addon, "properties")
+settings = common.sub(addon, "settings")
 scene = bpy.context.scene
 s = scene.sasl
 s.video = video
@@ -51,7 +51,7 @@ got = images()
 check(sorted(got) == sorted(NAMES), f"stage images {sorted(got)}, want {sorted(NAMES)}")
 # The same frame straight from the native module, with the panel's parameters: the skin and
 # cleaned images must be those (rows bottom-up, grey in R, G and B).
-stages = bridge.stage_images(video, video_frame, properties.param_values(s.params))
+stages = bridge.stage_images(video, video_frame, settings.param_values(s.params))
 check(stages["face_found"], f"no face in video frame {video_frame}: pick another frame")
 h, w = stages["skin"].shape
 for n in NAMES[:5]:

@@ -53,13 +53,13 @@ check(bpy.context.scene.sasl.params.skin_threshold > 0, "parameters not built fr
 
 # The panel starts with the bundled model's parameters (it was trained with them), and choosing a
 # model loads its own; the header reader agrees with the native loader.
-bridge, props = common.sub(addon, "bridge"), common.sub(addon, "properties")
+bridge, props, settings = common.sub(addon, "bridge"), common.sub(addon, "properties"), common.sub(addon, "settings")
 bundled = bridge.default_model_path()
 header, native = bridge.model_header_params(bundled), bridge.model_params(bundled)
 check(header == native, f"header parameters differ from the loaded model's: "
       f"{ {k: (v, native.get(k)) for k, v in header.items() if native.get(k) != v} }")
 s = bpy.context.scene.sasl
-panel = props.param_values(s.params)
+panel = settings.param_values(s.params)
 def same(panel_value, model_value):
     try:  # Blender keeps floats in single precision
         a, b = float(panel_value), float(model_value)

@@ -333,7 +333,7 @@ def scene_mode(video, tmp):
         bridge._backends = real
         check(s.backend == "", f"a stale CUDA choice reads {s.backend!r}")
         op = FakeOperator()
-        check(OPS.resolve_backend(op, s) == "cpu", "the stale CUDA choice did not fall back to the CPU")
+        check(common.sub(addon, "settings").resolve_backend(op, s) == "cpu", "the stale CUDA choice did not fall back to the CPU")
         check(len(op.reports) == 1 and op.reports[0][0] == 'WARNING' and "using CPU" in op.reports[0][1]
               and bridge.cuda_missing_reason() in op.reports[0][1], f"reports {op.reports}")
         print(f"case CUDA without a device: {op.reports[0][0]}: {op.reports[0][1]}")

@@ -45,10 +45,10 @@ native_dir = os.path.join(installed, "native")
 check(os.path.realpath(sasl.__file__).startswith(os.path.realpath(native_dir)) and
       os.path.realpath(core.__file__).startswith(os.path.realpath(native_dir)),
       f"native module imported from {sasl.__file__} / {core.__file__}, not from {native_dir}")
-operators = common.sub(PKG, "operators")
+settings = common.sub(PKG, "settings")
 scene = bpy.context.scene
 s = scene.sasl
-model = operators.resolve_model(bpy.context, s)
+model = settings.resolve_model(bpy.context, s)
 check(os.path.realpath(model) == os.path.realpath(os.path.join(installed, "data", "default.saslmodel")),
       f"default model {model} is not the bundled one")
 prefs = bpy.context.preferences.addons[PKG].preferences
@@ -62,14 +62,14 @@ bridge.available_backends = lambda: ["cpu", "cuda"]
 try:
     prefs.backend = 'cuda'
     fresh = bpy.data.scenes.new("backend_check").sasl
-    check(operators.resolve_backend(None, fresh) == "cuda", "a scene without a choice ignored the preferences' backend")
+    check(settings.resolve_backend(None, fresh) == "cuda", "a scene without a choice ignored the preferences' backend")
     fresh.backend = 'cpu'
-    check(operators.resolve_backend(None, fresh) == "cpu", "the scene's own choice lost to the preferences")
+    check(settings.resolve_backend(None, fresh) == "cpu", "the scene's own choice lost to the preferences")
     prefs.backend = 'cpu'
 finally:
     bridge.available_backends = real_backends
     bpy.data.scenes.remove(bpy.data.scenes["backend_check"])
-check(operators.resolve_backend(None, s) == "cpu", "the backend is not CPU on a machine without CUDA")
+check(settings.resolve_backend(None, s) == "cpu", "the backend is not CPU on a machine without CUDA")
 
 right, left = common.setup_targets(PKG, scene)
 if os.path.isfile(common.AVATAR_SCRIPT):

@@ -40,20 +40,19 @@ def take(realtime, record):
     s = bpy.context.scene.sasl
     s.live_source, s.live_record = video, record
     ret = go_live(realtime)
-    ops = common.sub(addon, "operators")
+    live = common.sub(addon, "core.live")
     started = time.monotonic()
-    while ops.live_take(bpy.context.scene) is not None and time.monotonic() - started < 120:
+    while live.live_take(bpy.context.scene) is not None and time.monotonic() - started < 120:
         yield 0.05
     report["takes"][-1].update(invoke=sorted(ret), realtime=realtime, seconds=time.monotonic() - started)
 
 
 def offline_cells():
     bridge = common.sub(addon, "bridge")
-    props = common.sub(addon, "properties")
-    ops = common.sub(addon, "operators")
+    settings = common.sub(addon, "settings")
     s = bpy.context.scene.sasl
-    params = dict(props.param_values(s.params), lead_in="false")
-    r = bridge.analyse(video, ops.resolve_model(bpy.context, s), params, s.preset)
+    params = dict(settings.param_values(s.params), lead_in="false")
+    r = bridge.analyse(video, settings.resolve_model(bpy.context, s), params, s.preset)
     return r
 
 
