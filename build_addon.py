@@ -19,6 +19,8 @@ import sys
 import zipfile
 
 ROOT = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.join(ROOT, "tools"))  # sasltools
+from sasltools.atomic import atomic_path  # noqa: E402
 PACKAGE = "sasl_avatar"
 CASCADE = "/usr/share/opencv4/haarcascades/haarcascade_frontalface_alt2.xml"
 MODEL = os.path.join(ROOT, "models", "default.saslmodel")
@@ -110,17 +112,11 @@ def contents(build_dir, python):
 
 def write_zip(out, files):
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
-    tmp = os.path.join(os.path.dirname(os.path.abspath(out)), "." + os.path.basename(out) + ".tmp")
-    try:
-        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED, compresslevel=9) as z:
-            for src, dst in files:
-                z.write(src, dst)
-                shown = os.path.relpath(src, ROOT) if src.startswith(ROOT + os.sep) else src
-                print(f"  {dst}  ({os.path.getsize(src):,} bytes, from {shown})")
-        os.replace(tmp, out)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
+    with atomic_path(out) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED, compresslevel=9) as z:
+        for src, dst in files:
+            z.write(src, dst)
+            shown = os.path.relpath(src, ROOT) if src.startswith(ROOT + os.sep) else src
+            print(f"  {dst}  ({os.path.getsize(src):,} bytes, from {shown})")
 
 
 def main(argv=None):

@@ -25,7 +25,6 @@ Subjects and the held-out split: corpus/subjects.py. Full-corpus command and tim
 import argparse
 import csv
 import json
-import math
 import os
 import random
 import shutil
@@ -37,8 +36,11 @@ from concurrent.futures import ThreadPoolExecutor, as_completed
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 sys.path.insert(0, HERE)
+sys.path.insert(0, os.path.join(ROOT, "tools"))  # sasltools
 
 import signs  # noqa: E402
+from sasltools import grid  # noqa: E402
+from sasltools.atomic import atomic_open  # noqa: E402
 import subjects  # noqa: E402
 
 PROG = "make_corpus"
@@ -157,12 +159,10 @@ def write_index(out):
                      "split": m["split"], "sign": m["sign"], "seed": m["seed"], "fps": m["fps"], "width": m["width"],
                      "height": m["height"], "frames": m["frames"], "seconds": m.get("seconds", "")})
     path = os.path.join(out, "index.csv")
-    tmp = os.path.join(out, f".index.csv.{os.getpid()}.tmp")
-    with open(tmp, "w", newline="") as fh:
+    with atomic_open(path, "w", newline="") as fh:
         wr = csv.DictWriter(fh, fieldnames=INDEX_COLUMNS)
         wr.writeheader()
         wr.writerows(rows)
-    os.replace(tmp, path)
     return path, rows
 
 
@@ -208,14 +208,7 @@ def do_render(args, subject_ids, sign_names):
 
 def cell(px, py, face):
     """The wrist grid cell (1..168; docs/design.md, "The wrist grid") of a point, and whether it was inside the grid."""
-    fx, fy, fw, fh = face
-    s = fw / 2.0
-    cx, cy = fx + fw / 2.0, fy + fh / 2.0
-    col = math.floor((px - (cx - 7 * s)) / s)
-    row = math.floor((py - (cy - 3 * s)) / s)
-    inside = 0 <= col < 14 and 0 <= row < 12
-    col, row = min(13, max(0, col)), min(11, max(0, row))
-    return row * 14 + col + 1, inside
+    return grid.locate(px, py, face)
 
 
 def check_video(out, row):

@@ -39,6 +39,9 @@ import time
 
 import numpy as np
 
+from sasltools.atomic import atomic_path, atomic_write_text
+from sasltools.grid import Grid
+
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 PROG = "evaluate"
@@ -65,70 +68,6 @@ def import_sasl():
     except ImportError as e:
         raise EvalError(f"the native module is missing from {path} ({e}); build it (README) or set SASL_BUILD_DIR")
     return sasl
-
-
-# ----------------------------------------------------------------------------------------- grid
-
-class Grid:
-    """The wrist grid (native/include/sasl/grid.hpp): cols x rows square cells of side
-    face width * cell_per_face; the top-left corner origin_left cells left of and origin_up cells
-    above the face centre; cells 1-based, row-major from the top left."""
-
-    def __init__(self, cols=14, rows=12, cell_per_face=0.5, origin_left=7.0, origin_up=3.0):
-        self.cols, self.rows = int(cols), int(rows)
-        self.cell_per_face = float(cell_per_face)
-        self.origin_left, self.origin_up = float(origin_left), float(origin_up)
-
-    @classmethod
-    def of_model(cls, model):
-        return cls(**model.grid)
-
-    def as_dict(self):
-        return {"cols": self.cols, "rows": self.rows, "cell_per_face": self.cell_per_face,
-                "origin_left": self.origin_left, "origin_up": self.origin_up}
-
-    def is_default(self):
-        return self.as_dict() == Grid().as_dict()
-
-    @property
-    def cells(self):
-        return self.cols * self.rows
-
-    def layout(self, face):
-        x, y, w, h = (float(v) for v in face)
-        side = w * self.cell_per_face
-        cx, cy = x + w / 2, y + h / 2
-        return side, cx - self.origin_left * side, cy - self.origin_up * side
-
-    def pixel_to_cell(self, px, py, face):
-        side, x0, y0 = self.layout(face)
-        col = int(min(max(math.floor((px - x0) / side), 0), self.cols - 1))
-        row = int(min(max(math.floor((py - y0) / side), 0), self.rows - 1))
-        return row * self.cols + col + 1
-
-    def col_row(self, cells):
-        c = np.asarray(cells) - 1
-        return c % self.cols, c // self.cols
-
-    def cell_rect(self, cell, face):
-        """(x0, y0, x1, y1) of a cell in pixels."""
-        side, x0, y0 = self.layout(face)
-        col, row = (cell - 1) % self.cols, (cell - 1) // self.cols
-        return x0 + col * side, y0 + row * side, x0 + (col + 1) * side, y0 + (row + 1) * side
-
-    def outline(self, face):
-        side, x0, y0 = self.layout(face)
-        return x0, y0, x0 + self.cols * side, y0 + self.rows * side
-
-    def chebyshev(self, a, b):
-        ca, ra = self.col_row(a)
-        cb, rb = self.col_row(b)
-        return np.maximum(np.abs(ca - cb), np.abs(ra - rb))
-
-    def squared_distances(self):
-        """(cells, cells) squared Euclidean distance between cell centres, in cells."""
-        col, row = self.col_row(np.arange(1, self.cells + 1))
-        return (col[:, None] - col[None, :]) ** 2 + (row[:, None] - row[None, :]) ** 2
 
 
 # -------------------------------------------------------------------------------------- decoders
@@ -849,27 +788,9 @@ def detail_table(kind, rows, with_faces):
 
 def atomic_imwrite(path, img, params=None):
     import cv2
-    d, base = os.path.split(path)
-    tmp = os.path.join(d, f".{base}.tmp-{os.getpid()}.png")
-    try:
+    with atomic_path(path, suffix=os.path.splitext(path)[1]) as tmp:  # OpenCV picks the format by extension
         if not cv2.imwrite(tmp, img, params or []):
             raise EvalError(f"cannot write '{path}'")
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-
-
-def atomic_write_text(path, text):
-    d, base = os.path.split(path)
-    tmp = os.path.join(d, f".{base}.tmp-{os.getpid()}")
-    try:
-        with open(tmp, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
 
 
 def colour(v, vmax):

@@ -38,6 +38,10 @@ except ImportError:  # pragma: no cover - reported as a clear error
     sys.stderr.write("make_procedural_clip: error: OpenCV for Python is missing (apt install python3-opencv)\n")
     sys.exit(1)
 
+from sasltools import grid
+from sasltools.atomic import commit, temporary_name
+from sasltools.y4m import Y4mWriter as Y4mStream
+
 PROG = "make_procedural_clip"
 
 ASTRONAUT_PATHS = [
@@ -296,9 +300,10 @@ class Layout:
         w = self.w
         self.k = self.w / SRC_FACE[2]                  # photograph -> frame scale
         self.cx, self.cy = W / 2.0, 0.29 * H           # nominal face centre
-        s = w / 2.0                                    # grid cell side (docs/design.md, "The wrist grid")
+        s = w * grid.CELL_PER_FACE                     # grid cell side (docs/design.md, "The wrist grid")
         self.s = s
-        self.grid = (self.cx - 7 * s, self.cy - 3 * s, self.cx + 7 * s, self.cy + 9 * s)
+        self.grid = (self.cx - grid.ORIGIN_LEFT * s, self.cy - grid.ORIGIN_UP * s,
+                     self.cx + (grid.COLS - grid.ORIGIN_LEFT) * s, self.cy + (grid.ROWS - grid.ORIGIN_UP) * s)
         self.shoulder_y = self.cy + 1.5 * w
         self.shoulder = {"R": np.array([self.cx - 1.28 * w, self.shoulder_y]),
                          "L": np.array([self.cx + 1.28 * w, self.shoulder_y])}
@@ -765,9 +770,7 @@ class Renderer:
 
 
 def temp_name(path):
-    d, base = os.path.split(os.path.abspath(path))
-    stem, ext = os.path.splitext(base)
-    return os.path.join(d, ".%s.tmp%d%s" % (stem, os.getpid(), ext))
+    return temporary_name(path, os.path.splitext(path)[1])  # ffmpeg and OpenCV pick the format by extension
 
 
 def fps_fraction(fps):
@@ -873,21 +876,10 @@ class TempFileWriter:
 class Y4mWriter(TempFileWriter):
     def __init__(self, path, W, H, fps, c420):
         super().__init__(path, "wb")
-        self.c420 = c420
-        num, den = fps_fraction(fps)
-        self.f.write(("YUV4MPEG2 W%d H%d F%d:%d Ip A1:1 %s\n"
-                      % (W, H, num, den, "C420jpeg" if c420 else "C444")).encode("ascii"))
+        self.y4m = Y4mStream(self.f, W, H, "%d:%d" % fps_fraction(fps), c420)
 
     def write(self, img):
-        self.f.write(b"FRAME\n")
-        if self.c420:
-            self.f.write(cv2.cvtColor(img, cv2.COLOR_BGR2YUV_I420).tobytes())   # Y, U, V planes
-        else:
-            ycrcb = cv2.cvtColor(img, cv2.COLOR_BGR2YCrCb)
-            self.f.write(np.ascontiguousarray(ycrcb[:, :, 0]).tobytes())
-            self.f.write(np.ascontiguousarray(ycrcb[:, :, 2]).tobytes())   # U = Cb
-            self.f.write(np.ascontiguousarray(ycrcb[:, :, 1]).tobytes())   # V = Cr
-
+        self.y4m.write(img)
 
 
 class CsvWriter(TempFileWriter):
@@ -1031,7 +1023,7 @@ def main(argv=None):
         for wr, _ in writers:
             wr.close()
         for wr, path in writers:
-            os.replace(wr.tmp, path)
+            commit(wr.tmp, path)
         writers = []
     except ClipError as e:
         for wr, _ in writers:

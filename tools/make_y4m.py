@@ -25,6 +25,9 @@ except ImportError:  # pragma: no cover - reported as a clear error
     sys.stderr.write("make_y4m: error: OpenCV for Python is missing (apt install python3-opencv)\n")
     sys.exit(1)
 
+from sasltools.atomic import atomic_path
+from sasltools.y4m import Y4mWriter
+
 PROG = "make_y4m"
 
 
@@ -39,14 +42,6 @@ def frame_rate(fps):
         fps = 25.0
     f = fractions.Fraction(int(round(fps * 1000)), 1000)
     return "%d:%d" % (f.numerator, f.denominator)
-
-
-def planes(frame, subsample):
-    if subsample:
-        return [cv2.cvtColor(frame, cv2.COLOR_BGR2YUV_I420).tobytes()]
-    ycrcb = cv2.cvtColor(frame, cv2.COLOR_BGR2YCrCb)
-    y, cr, cb = cv2.split(ycrcb)
-    return [y.tobytes(), cb.tobytes(), cr.tobytes()]
 
 
 def main(argv):
@@ -72,31 +67,22 @@ def main(argv):
     height, width = frame.shape[:2]
     if args.subsample and (width % 2 or height % 2):
         fail("--420 needs an even width and height (%dx%d)" % (width, height))
-    header = "YUV4MPEG2 W%d H%d F%s Ip A1:1 %s\n" % (
-        width, height, frame_rate(cap.get(cv2.CAP_PROP_FPS)), "C420jpeg" if args.subsample else "C444")
+    rate = frame_rate(cap.get(cv2.CAP_PROP_FPS))
 
     out_dir = os.path.dirname(os.path.abspath(args.out))
     os.makedirs(out_dir, exist_ok=True)
-    tmp = args.out + ".tmp-%d" % os.getpid()
     count = 0
     try:
         opener = (lambda p: gzip.open(p, "wb", compresslevel=6)) if args.out.endswith(".gz") else (lambda p: open(p, "wb"))
-        with opener(tmp) as out:
-            out.write(header.encode("ascii"))
+        with atomic_path(args.out) as tmp, opener(tmp) as out:
+            y4m = Y4mWriter(out, width, height, rate, args.subsample)
             while ok and frame is not None and (args.frames == 0 or count < args.frames):
                 if frame.shape[:2] != (height, width):
                     raise RuntimeError("frame %d has another size" % count)
-                out.write(b"FRAME\n")
-                for plane in planes(frame, args.subsample):
-                    out.write(plane)
+                y4m.write(frame)
                 count += 1
                 ok, frame = cap.read()
-        os.replace(tmp, args.out)
     except Exception as e:  # noqa: BLE001 - one clear line, no partial file
-        try:
-            os.remove(tmp)
-        except OSError:
-            pass
         fail("cannot write '%s': %s" % (args.out, e))
     print("%s: %d frames %dx%d -> %s" % (args.video, count, width, height, args.out))
     return 0

@@ -36,6 +36,8 @@ import subprocess
 import sys
 import time
 
+from sasltools.atomic import atomic_write_text
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 HEADLESS = os.path.join(ROOT, "addon", "headless.py")
 TOOL = os.path.abspath(__file__)
@@ -57,16 +59,7 @@ def paths(out):
 
 
 def write_atomic(path, text, mode=None):
-    part = os.path.join(os.path.dirname(path), f".{os.path.basename(path)}.part-{os.getpid()}")
-    try:
-        with open(part, "w") as f:
-            f.write(text)
-        if mode is not None:
-            os.chmod(part, mode)
-        os.replace(part, path)
-    finally:
-        if os.path.exists(part):
-            os.remove(part)
+    atomic_write_text(path, text, mode)
 
 
 def read_json(path, default=None):

@@ -19,7 +19,8 @@ SASL = BUILD / "bin" / "sasl"
 PYTHON_DIR = BUILD / "python"
 GENERATOR = ROOT / "tools" / "make_procedural_clip.py"
 
-sys.path.insert(0, str(PYTHON_DIR))
+# The native module (build/python) and the tools (tools/: sasltools and the scripts the tests import).
+sys.path[:0] = [str(PYTHON_DIR), str(ROOT / "tools")]
 
 
 def model_text(path):

@@ -2,14 +2,12 @@
 same cells as the Python reference of tools/evaluate.py, the SVMs' own cells kept beside the
 decoder's, and bad settings refused with one line."""
 import csv
-import sys
 
 import numpy as np
 import pytest
 
 from conftest import ROOT, make_clip, run_sasl
 
-sys.path.insert(0, str(ROOT / "tools"))
 import evaluate  # noqa: E402  the reference implementations
 
 DEMO = ROOT / "examples" / "demo_signer.mp4"

@@ -1,17 +1,14 @@
 """Train on one procedural clip, predict on another with different motion: within one cell on at
 least 90% of the processed frames. Labels are exact because the clips are drawn with known wrists."""
 import csv
-import math
 
 from conftest import run_sasl
+from sasltools.grid import GRID
 
 
 def cell_of(x, y, face):
-    fx, fy, fw, fh = face
-    s = fw / 2
-    x0, y0 = fx + fw / 2 - 7 * s, fy + fh / 2 - 3 * s
-    col = min(max(math.floor((x - x0) / s), 0), 13)
-    row = min(max(math.floor((y - y0) / s), 0), 11)
+    """(row, column) of the grid cell under a pixel."""
+    col, row = GRID.col_row_of(GRID.pixel_to_cell(x, y, face))
     return row, col
 
 
@@ -36,8 +33,8 @@ def test_train_then_predict_on_other_motion(sasl_bin, clips, tmp_path):
             continue
         for side in ("right", "left"):
             want = cell_of(float(t[f"{side}_x"]), float(t[f"{side}_y"]), face)
-            c = int(r[f"{side}_cell"]) - 1
-            got = (c // 14, c % 14)
+            col, row = GRID.col_row_of(int(r[f"{side}_cell"]))
+            got = (row, col)
             total += 1
             exact += got == want
             near += abs(got[0] - want[0]) <= 1 and abs(got[1] - want[1]) <= 1

@@ -11,8 +11,7 @@ import pytest
 
 from conftest import BUILD, ROOT, make_clip
 
-sys.path.insert(0, str(ROOT / "tools"))
-import evaluate as ev  # noqa: E402
+import evaluate as ev
 
 MODEL = ROOT / "models" / "default.saslmodel"
 TOOL = ROOT / "tools" / "evaluate.py"

@@ -13,9 +13,8 @@ import pytest
 
 from conftest import BUILD, REAL, ROOT, make_clip, real_missing
 
-sys.path.insert(0, str(ROOT / "tools"))
-import evaluate as ev  # noqa: E402
-import real_eval as rv  # noqa: E402
+import evaluate as ev
+import real_eval as rv
 
 MODEL = ROOT / "models" / "default.saslmodel"
 TOOL = ROOT / "tools" / "evaluate.py"
