@@ -7,10 +7,11 @@
 #   unit   every other test
 #   model  tests that load the bundled models/default.saslmodel (the slowest; `ctest -LE model`
 #          leaves them out)
+#   slow   the exhaustive cascade-port comparisons with OpenCV (each 5 to 90 s on 2 cores)
 #   real   tests that read the real signer clips (sasl_test::real_dir(), tests/cpp/test_paths.hpp)
 #          where they are present, or their .y4m copies
 #
-# `ctest -L cuda` runs the CUDA tests; `ctest -LE "model|real"` is the quick tier's C++ part
+# `ctest -L cuda` runs the CUDA tests; `ctest -LE "model|real|slow"` is the quick tier's C++ part
 # (tools/quick_tests.sh). A test may carry several labels.
 cmake_policy(SET CMP0057 NEW)  # if(... IN_LIST ...) inside ctest
 set(_sasl_model_tests
@@ -33,6 +34,14 @@ set(_sasl_model_tests
   CudaSvmGpu.BundledDefaultModelMatchesLibsvm
   Decoder.AnalyseVideoDecodesTheSvmProbabilities
   Model.ReaderBuildsTheSvmLibsvmReads)
+set(_sasl_slow_tests
+  CudaFaceHostPort.GroupedFacesEqualOpenCVs
+  CudaFaceHostPort.RawCandidatesEqualOpenCVs
+  CudaFaceHostPort.OtherFrontalCascadesAndTheOldFormatAgree
+  CascadeScan.WholeFrameHitsAreOpenCVs
+  CascadeScan.LayerPartsJoinedAreTheLayersHits
+  CascadeScan.RegionHitsAreTheWholeFramesHitsInTheRegion
+  FaceTracker.NarrowSearchesFindTheWholeFrameSearchesFaces)
 set(_sasl_real_tests
   BatchedSvm.BundledDefaultModelOnARealClipMatchesLibsvm
   Timing.LeavesResultsUnchangedAndAddsUp
@@ -62,6 +71,9 @@ foreach(_sasl_test IN LISTS sasl_unit_tests_TESTS)
   endif()
   if(_sasl_test IN_LIST _sasl_model_tests)
     list(APPEND _sasl_labels model)
+  endif()
+  if(_sasl_test IN_LIST _sasl_slow_tests)
+    list(APPEND _sasl_labels slow)
   endif()
   if(_sasl_test IN_LIST _sasl_real_tests)
     list(APPEND _sasl_labels real)

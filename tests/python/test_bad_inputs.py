@@ -422,6 +422,7 @@ def test_unreadable_video_refused(sasl_bin, media, tmp_path):
     ("fps_7_5.mp4", 30, "320x240", 7.5), ("fps_59_94.mp4", 30, "320x240", 59.94),
     ("fps_7_5_y4m.y4m", 20, "320x240", 7.5), ("fps_59_94_y4m.y4m", 20, "320x240", 59.94),
 ])
+@pytest.mark.slow
 def test_unusual_video_gives_a_defined_result(quick, sasl_bin, core, media, tmp_path, name, frames, size, fps):
     video = media.get(name)
     out = tmp_path / "p.csv"
@@ -578,6 +579,7 @@ def model_cases(tmp_path_factory):
     return {how: damaged_model(d, how) for how in MODEL_CASES}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("how", list(MODEL_CASES))
 def test_damaged_model_refused(sasl_bin, core, media, tmp_path, model_cases, how):
     model = model_cases[how]

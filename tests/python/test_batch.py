@@ -20,6 +20,7 @@ def alone(video, tmp_path):
     return out.read_text()
 
 
+@pytest.mark.slow
 def test_cli_batch_matches_predict_and_names_the_bad_video(tmp_path, sasl_bin):
     videos = [real_clip(c) for c in CLIPS]
     bad = tmp_path / "broken.mp4"

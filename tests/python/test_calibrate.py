@@ -41,6 +41,7 @@ def demo_analysis(core):
     return model, core.analyse(str(DEMO), model, with_features=True)
 
 
+@pytest.mark.slow
 def test_calibrated_model_places_its_corrected_frames_and_saves_them(core, demo_analysis, tmp_path):
     model, r = demo_analysis
     frames = [f for f in range(0, int(r["frame_count"]), 15) if r["processed"][f]][:5]
@@ -80,6 +81,7 @@ def test_calibrated_refuses_bad_input_with_one_clear_message(core):
         core.Model.calibrated(str(ROOT / "missing.saslmodel"), good, cells, cells)
 
 
+@pytest.mark.slow
 def test_cli_train_base_builds_a_signer_model_and_refuses_mismatches(core, tmp_path):
     out = tmp_path / "signer.saslmodel"
     r = run_sasl("train", "--base", MODEL, "--data", DEMO, DEMO_LABELS, "--out", out, "--compress")
@@ -96,6 +98,7 @@ def test_cli_train_base_builds_a_signer_model_and_refuses_mismatches(core, tmp_p
     assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "y.saslmodel").exists()
 
 
+@pytest.mark.slow
 def test_simulated_user_table_on_a_real_clip(tmp_path):
     real_clip("asl_soup_320x240.mp4")
     r = subprocess.run([sys.executable, str(ROOT / "tools" / "calibrate_eval.py"), "--real", str(REAL), "--k", "2,4",

@@ -18,6 +18,7 @@ def read_rows(path):
         return list(csv.DictReader(f))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("preset", ["default", "mod", "orig"])
 def test_predictions_equal_the_plain_paths(sasl_bin, clips, tmp_path, preset):
     video, _ = clips["test"]
@@ -37,6 +38,7 @@ def test_predictions_equal_the_plain_paths(sasl_bin, clips, tmp_path, preset):
             assert x == y
 
 
+@pytest.mark.slow
 def test_bench_prints_the_plain_baseline(sasl_bin, clips, tmp_path):
     video, _ = clips["test"]
     out = tmp_path / "bench.json"
@@ -62,6 +64,7 @@ def test_params_lists_the_speed_switches(sasl_bin):
     assert r.returncode != 0 and "threads" in r.stderr
 
 
+@pytest.mark.slow
 def test_compare_paths_counts_equal_answers(clips, tmp_path):
     """tools/compare_paths.py (the corpus-wide equivalence measure) on a clip: every frame equal."""
     video, _ = clips["test"]

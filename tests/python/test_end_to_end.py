@@ -2,6 +2,8 @@
 least 90% of the processed frames. Labels are exact because the clips are drawn with known wrists."""
 import csv
 
+import pytest
+
 from conftest import run_sasl
 from sasltools.grid import GRID
 
@@ -43,6 +45,7 @@ def test_train_then_predict_on_other_motion(sasl_bin, clips, tmp_path):
     assert near / total >= 0.90
 
 
+@pytest.mark.slow
 def test_kept_every_records_the_difference_span_that_looks_as_far_back_on_the_whole_video(sasl_bin, clips, tmp_path):
     # Features of a clip that keeps every third frame: the same SVMs, the model records diff_span x 3.
     train_video, train_labels = clips["train"]

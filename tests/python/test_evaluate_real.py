@@ -77,6 +77,7 @@ def centre(core, cell, face):
     return core.cell_centre(int(cell), tuple(float(v) for v in face))
 
 
+@pytest.mark.slow
 def test_scoring_on_the_procedural_clip(core, clip, gated, tmp_path):
     gate, r, held, first, gaps = gated
     n = len(r["processed"])

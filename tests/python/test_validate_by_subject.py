@@ -5,6 +5,8 @@ import shutil
 import subprocess
 import sys
 
+import pytest
+
 from conftest import BUILD, SASL, make_clip
 
 TOOL = os.path.join(os.path.dirname(__file__), "..", "..", "tools", "validate_by_subject.py")
@@ -36,6 +38,7 @@ def make_corpus(tmp_path):
     return corpus
 
 
+@pytest.mark.slow
 def test_settings_are_trained_on_the_rest_and_scored_on_the_held_out_training_subject(tmp_path):
     corpus = make_corpus(tmp_path)
     r = run_tool(corpus, "--validate", "s03", "--C", "4,64", "--log2g", "-9", "--mirror", "both",
@@ -75,6 +78,7 @@ def test_bad_requests_give_one_line_and_exit_code_1(tmp_path):
     assert not (tmp_path / "features" / "default").exists() or not os.listdir(tmp_path / "features" / "default")
 
 
+@pytest.mark.slow
 def test_features_older_than_their_video_are_extracted_again(tmp_path):
     corpus = make_corpus(tmp_path)
     features = tmp_path / "features"
