@@ -338,3 +338,38 @@ def test_window_go_live_records_the_offline_keys_and_survives_quit(tmp_path):
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     assert "sasl: live take:" in r.stdout.split("window_live: quitting with a take running")[-1]
     assert "Traceback" not in r.stdout + r.stderr
+
+
+def test_window_preview_thumbnail_follows_the_previewed_frame(tmp_path):
+    """In a real Blender window under Xvfb (previews are drawn only there): the Preview panel's
+    thumbnail after previewing frame 10, then frame 70, is each time the stage image of that frame,
+    not the first one shown."""
+    import json
+    import random
+    import time
+    clip = real_clip(SIGNER_CLIP)
+    for tool in ("Xvfb", "xdotool"):
+        if not shutil.which(tool):
+            pytest.skip(f"{tool} not installed (the README's test command installs it)")
+    display = f":{random.randint(601, 800)}"
+    xvfb = subprocess.Popen(["Xvfb", display, "-screen", "0", "1920x1080x24", "-nolisten", "tcp"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        time.sleep(2)
+        out = tmp_path / "preview.json"
+        r = subprocess.run(["blender", "--factory-startup", "-P", str(SCRIPTS / "window_preview.py"), "--", str(clip),
+                            str(out)], capture_output=True, text=True, timeout=600, env=module_env(DISPLAY=display))
+    finally:
+        xvfb.terminate()
+        xvfb.wait(10)
+    assert out.exists(), r.stdout[-3000:] + r.stderr[-3000:]
+    report = json.loads(out.read_text())
+    print(json.dumps(report, indent=1))
+    assert not report["errors"], report["errors"]
+    assert [f["frame"] for f in report["frames"]] == [10, 70]
+    apart = report["thumbnails_differ_by"]
+    assert apart > 0.03, "the thumbnail did not change with the frame"
+    for f in report["frames"]:
+        # Each thumbnail is its own frame's image (up to the preview's filtering), much nearer to it
+        # than the two frames' thumbnails are to each other.
+        assert f["thumbnail_vs_image"] < 0.7 * apart, f
