@@ -29,6 +29,7 @@ class CaptureSource final : public FrameSource {
  public:
   explicit CaptureSource(const std::string& source) {
     if (all_digits(source)) {
+      camera_ = true;
       what_ = "camera " + source;
       cap_.open(std::stoi(source), cv::CAP_ANY);
     } else {
@@ -42,7 +43,11 @@ class CaptureSource final : public FrameSource {
     size_ = {static_cast<int>(cap_.get(cv::CAP_PROP_FRAME_WIDTH)), static_cast<int>(cap_.get(cv::CAP_PROP_FRAME_HEIGHT))};
   }
   bool next(cv::Mat& bgr) override {
-    if (!cap_.read(bgr) || bgr.empty()) return false;
+    if (!cap_.read(bgr) || bgr.empty()) {
+      // A camera has no end: it was unplugged, or another program took it.
+      if (camera_) throw Error(what_ + " stopped delivering frames (unplugged, or taken by another program)");
+      return false;  // a stream that ends
+    }
     if (bgr.type() != CV_8UC3) throw Error(what_ + " gives frames that are not 8-bit colour");
     return true;
   }
@@ -52,6 +57,7 @@ class CaptureSource final : public FrameSource {
 
  private:
   cv::VideoCapture cap_;
+  bool camera_ = false;
   std::string what_;
   double fps_ = 0;
   cv::Size size_;
