@@ -42,6 +42,7 @@ add_library(sasl_core STATIC
   src/batch.cpp
   src/live.cpp
   src/io.cpp
+  src/atomic_file.cpp
   src/bench.cpp
 )
 target_include_directories(sasl_core

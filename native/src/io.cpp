@@ -1,5 +1,4 @@
 // Files the pipeline reads and writes: stage PNGs, PRED.csv, feature files, libsvm text, labels.
-#include <unistd.h>
 
 #include <climits>
 #include <cmath>
@@ -14,23 +13,14 @@
 
 #include "input_file.hpp"
 #include "sasl/analysis.hpp"
+#include "sasl/atomic_file.hpp"
 #include "sasl/error.hpp"
 #include "sasl/grid.hpp"
 
 namespace sasl {
 
 void write_atomically(const std::string& path, const std::function<void(const std::string& tmp)>& fn) {
-  const std::string tmp = path + ".tmp-" + std::to_string(::getpid());
-  try {
-    fn(tmp);
-  } catch (...) {
-    std::remove(tmp.c_str());
-    throw;
-  }
-  if (std::rename(tmp.c_str(), path.c_str()) != 0) {
-    std::remove(tmp.c_str());
-    throw Error("cannot write '" + path + "': " + std::strerror(errno));
-  }
+  write_file_atomically(path, fn);
 }
 
 namespace {

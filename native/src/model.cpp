@@ -6,7 +6,6 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
-#include <atomic>
 #include <algorithm>
 #include <cerrno>
 #include <climits>
@@ -27,6 +26,7 @@
 
 #include "batched_svm.hpp"
 #include "input_file.hpp"
+#include "sasl/atomic_file.hpp"
 #include "sasl/error.hpp"
 #include "svm_handle.hpp"
 
@@ -390,37 +390,6 @@ std::unique_ptr<SvmHandle> load_section(std::string_view text, const char* name,
   return handle;
 }
 
-// ---------------------------------------------------------------------------------------------
-// Write to a temporary file beside the target, then rename: a reader never sees half a model, and a
-// failed save leaves the old file alone.
-void write_file_atomically(const std::string& path, std::string_view data) {
-  static std::atomic<unsigned> counter{0};
-  const std::string tmp = path + ".tmp-" + std::to_string(getpid()) + "-" + std::to_string(counter++);
-  auto fail = [&](const char* what) {
-    const std::string reason = std::strerror(errno);
-    unlink(tmp.c_str());
-    throw Error("cannot write model file '" + path + "': " + what + reason);
-  };
-  const int fd = open(tmp.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0666);
-  if (fd < 0) throw Error("cannot write model file '" + path + "': " + std::strerror(errno));
-  size_t done = 0;
-  while (done < data.size()) {
-    const ssize_t n = write(fd, data.data() + done, data.size() - done);
-    if (n < 0 && errno == EINTR) continue;
-    if (n <= 0) {
-      close(fd);
-      fail("");
-    }
-    done += static_cast<size_t>(n);
-  }
-  if (fsync(fd) != 0) {
-    close(fd);
-    fail("fsync: ");
-  }
-  if (close(fd) != 0) fail("close: ");
-  if (std::rename(tmp.c_str(), path.c_str()) != 0) fail("rename: ");
-}
-
 // A model file may be gzip-compressed (sasl train --compress): about a quarter of the text's size.
 bool is_gzip(std::string_view data) {
   return data.size() >= 2 && static_cast<unsigned char>(data[0]) == 0x1f && static_cast<unsigned char>(data[1]) == 0x8b;
@@ -737,7 +706,7 @@ void WristModel::save(const std::string& path, bool compressed) const {
     const std::string signer_text = signer.to_text();
     out += "signer " + std::to_string(signer_text.size()) + "\n" + signer_text;
   }
-  write_file_atomically(path, compressed ? gzip_text(out, path) : out);
+  write_file_atomically(path, compressed ? gzip_text(out, path) : out, "model file");
 }
 
 WristModel WristModel::load(const std::string& path) { return load_from_memory(read_whole_file(path), path); }

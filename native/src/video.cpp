@@ -21,6 +21,7 @@
 #include <opencv2/imgproc.hpp>
 #include <opencv2/videoio.hpp>
 
+#include "sasl/atomic_file.hpp"
 #include "sasl/error.hpp"
 
 namespace sasl {
@@ -308,7 +309,7 @@ struct Y4mWriter::Impl {
 
 Y4mWriter::Y4mWriter(const std::string& path, cv::Size size, double fps) : impl_(new Impl) {
   impl_->path = path;
-  impl_->tmp = path + ".tmp";
+  impl_->tmp = temporary_path_beside(path);
   impl_->size = size;
   impl_->file = std::fopen(impl_->tmp.c_str(), "wb");
   if (!impl_->file) throw Error("cannot write '" + path + "'");
@@ -340,10 +341,11 @@ void Y4mWriter::close() {
   if (!impl_->file) return;
   const bool ok = std::fclose(impl_->file) == 0;
   impl_->file = nullptr;
-  if (!ok || std::rename(impl_->tmp.c_str(), impl_->path.c_str()) != 0) {
+  if (!ok) {
     std::remove(impl_->tmp.c_str());
     throw Error("cannot write '" + impl_->path + "'");
   }
+  replace_with_temporary(impl_->tmp, impl_->path);
 }
 
 }  // namespace sasl

@@ -125,7 +125,8 @@ std::vector<TrainingSample> mirrored_samples(const std::vector<TrainingSample>& 
 // The cell's mirror image about the grid's vertical centre line (same row, column cols-1-col).
 int mirrored_cell(const GridParams& grid, int cell);
 
-// Atomic write helper: writes through fn to path + ".tmp-XXXX", then renames; removes on failure.
+// Writes the file at path through fn(tmp) atomically, as sasl::write_file_atomically does
+// (sasl/atomic_file.hpp): temporary file beside path, fsync, rename, fsync of the folder.
 void write_atomically(const std::string& path, const std::function<void(const std::string& tmp)>& fn);
 
 }  // namespace sasl
