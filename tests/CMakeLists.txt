@@ -4,9 +4,12 @@ find_package(GTest REQUIRED)
 include(GoogleTest)
 
 # What the tests need beyond the public API: the core's and the CUDA backend's private headers
-# (sasl_core_internals, sasl_cuda_internals), and the backends registered as the CLI registers them.
-# An object library, so that the registration's object file is always linked in.
-add_library(sasl_test_support OBJECT support/register_backends.cpp)
+# (sasl_core_internals, sasl_cuda_internals), the backends registered as the CLI registers them, and
+# the clips found and read in one place (support/clips.hpp). An object library, so that the
+# registration's object file is always linked in.
+add_library(sasl_test_support OBJECT support/register_backends.cpp support/clips.cpp)
+target_include_directories(sasl_test_support PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/support
+                                             PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/cpp)  # test_paths.hpp
 target_link_libraries(sasl_test_support PUBLIC sasl_core_internals)
 if(SASL_HAVE_CUDA)
   target_link_libraries(sasl_test_support PUBLIC sasl_cuda_internals)
@@ -39,7 +42,8 @@ if(NOT SASL_SHARED)
   endforeach()
 endif()
 
-target_compile_definitions(sasl_unit_tests PRIVATE
+# On the support library, for its own files and the tests linking it.
+target_compile_definitions(sasl_test_support PUBLIC
   SASL_SOURCE_DIR="${PROJECT_SOURCE_DIR}"  # for tests that read files of the source tree
   SASL_SHARED_DIR="${SASL_SHARED}"
   SASL_ASTRONAUT_PNG="${SASL_ASTRONAUT_PNG}"
@@ -52,8 +56,8 @@ set_source_files_properties(${CMAKE_CURRENT_SOURCE_DIR}/cpp/test_cuda_reference.
 # Test clips may come gzip-compressed (.y4m.gz, see tools/gpu-host/make_data.sh).
 find_package(ZLIB)
 if(ZLIB_FOUND)
-  target_compile_definitions(sasl_unit_tests PRIVATE SASL_HAVE_ZLIB=1)
-  target_link_libraries(sasl_unit_tests PRIVATE ZLIB::ZLIB)
+  target_compile_definitions(sasl_test_support PUBLIC SASL_HAVE_ZLIB=1)
+  target_link_libraries(sasl_test_support PUBLIC ZLIB::ZLIB)
 endif()
 # Sanitizer build (SASL_SANITIZE): the sanitizers' default options and the committed LeakSanitizer
 # suppressions (third-party reports only) are compiled into the test binary.

@@ -11,17 +11,14 @@
 // without videoio), else the real .mp4 clips (sasl_test::real_dir()) where OpenCV can read them. The CUDA tests skip without a device.
 #include <gtest/gtest.h>
 
-#include <functional>
-#include <unistd.h>
-
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
-#include <fstream>
+#include <functional>
+#include <memory>
 #include <random>
-#include <set>
 #include <string>
 #include <vector>
 
@@ -30,112 +27,19 @@
 #include "sasl/extract.hpp"
 #include "sasl/model.hpp"
 #include "sasl/video.hpp"
+#include "clips.hpp"
 #include "test_paths.hpp"
-
-#ifdef SASL_HAVE_ZLIB
-#include <zlib.h>
-#endif
 
 using namespace sasl;
 namespace fs = std::filesystem;
+using sasl_test::read_clip;
+using sasl_test::real_clips;
 
 namespace {
 
 const std::string kModel = sasl_test::source_dir() + "/models/default.saslmodel";
 
 bool gpu_available() { return cuda_built() && !cuda_devices().empty(); }
-
-bool ends_with(const std::string& s, const std::string& suffix) {
-  return s.size() >= suffix.size() && s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
-}
-
-std::vector<fs::path> data_dirs() {
-  std::vector<fs::path> dirs;
-  if (!sasl_test::carried_dir().empty()) dirs.emplace_back(sasl_test::carried_dir());
-  std::vector<fs::path> out;
-  std::set<std::string> seen;
-  std::error_code ec;
-  for (const auto& d : dirs)
-    if (fs::is_directory(d, ec) && seen.insert(fs::weakly_canonical(d, ec).string()).second) out.push_back(d);
-  return out;
-}
-
-std::string stem_of(const fs::path& p) {
-  std::string n = p.filename().string();
-  for (const char* ext : {".gz", ".y4m", ".mp4"})
-    if (ends_with(n, ext)) n = n.substr(0, n.size() - std::string(ext).size());
-  return n.rfind("real_", 0) == 0 ? n.substr(5) : n;
-}
-
-// The real clips: generated .y4m[.gz] first, then the .mp4 originals not already found.
-std::vector<fs::path> real_clips() {
-  std::vector<fs::path> out;
-  std::set<std::string> have;
-  std::error_code ec;
-  for (const auto& d : data_dirs()) {
-    std::vector<fs::path> here;
-    for (const auto& e : fs::directory_iterator(d, ec)) {
-      const std::string n = e.path().filename().string();
-      if (n.rfind("real_", 0) == 0 && (ends_with(n, ".y4m") || ends_with(n, ".y4m.gz"))) here.push_back(e.path());
-    }
-    std::sort(here.begin(), here.end());
-    for (const auto& p : here)
-      if (have.insert(stem_of(p)).second) out.push_back(p);
-  }
-  const std::string shared = sasl_test::real_dir();
-  if (!shared.empty() && fs::is_directory(shared, ec)) {
-    std::vector<fs::path> mp4;
-    for (const auto& e : fs::directory_iterator(shared, ec))
-      if (e.path().extension() == ".mp4" && !have.count(e.path().stem().string())) mp4.push_back(e.path());
-    std::sort(mp4.begin(), mp4.end());
-    out.insert(out.end(), mp4.begin(), mp4.end());
-  }
-  return out;
-}
-
-std::vector<cv::Mat> read_frames(const std::string& path) {
-  std::vector<cv::Mat> frames;
-  auto src = open_video(path);
-  cv::Mat f;
-  while (src->next(f)) frames.push_back(f.clone());
-  return frames;
-}
-
-// .y4m.gz -> a temporary .y4m (the reader wants a plain file); the caller removes it.
-fs::path inflate(const fs::path& path, const std::string& tag) {
-  const std::string p = path.string();
-#ifdef SASL_HAVE_ZLIB
-  const fs::path tmp = fs::temp_directory_path() / ("sasl_classifier_" + tag + "_" + std::to_string(getpid()) + ".y4m");
-  gzFile in = gzopen(p.c_str(), "rb");
-  if (!in) throw Error("cannot open '" + p + "'");
-  std::ofstream out(tmp, std::ios::binary);
-  std::vector<char> buf(1 << 20);
-  int n;
-  while ((n = gzread(in, buf.data(), static_cast<unsigned>(buf.size()))) > 0) out.write(buf.data(), n);
-  gzclose(in);
-  if (n < 0) {
-    fs::remove(tmp);
-    throw Error("corrupt '" + p + "'");
-  }
-  return tmp;
-#else
-  (void)tag;
-  throw Error("'" + p + "' is gzip-compressed and this build has no zlib");
-#endif
-}
-
-std::vector<cv::Mat> read_clip(const fs::path& path) {
-  if (!ends_with(path.string(), ".gz")) return read_frames(path.string());
-  const fs::path tmp = inflate(path, "read");
-  try {
-    auto frames = read_frames(tmp.string());
-    fs::remove(tmp);
-    return frames;
-  } catch (...) {
-    fs::remove(tmp);
-    throw;
-  }
-}
 
 // The installed default cascade, else the copy in $SASL_CUDA_CLIPS (a GPU host without
 // opencv-data; test_paths.hpp).
@@ -295,8 +199,8 @@ TEST(CudaClassifier, CellsEqualTheCpuOnRealClipFeatures) {
       }
       std::printf("[cuda-classifier] %s %s: %d frames, cells equal %d/%d (right %d, left %d), cells only %d/%d, "
                   "max |p diff| %.3g\n",
-                  stem_of(clip).c_str(), preset_name(preset), n, same, n, right, left, same_cells, n, max_diff);
-      EXPECT_LT(max_diff, 1e-6) << stem_of(clip) << " " << preset_name(preset);
+                  sasl_test::clip_key(clip).c_str(), preset_name(preset), n, same, n, right, left, same_cells, n, max_diff);
+      EXPECT_LT(max_diff, 1e-6) << sasl_test::clip_key(clip) << " " << preset_name(preset);
       frames += n;
       equal += same;
       equal_cells_only += same_cells;
@@ -319,32 +223,18 @@ TEST(CudaClassifier, AnalyseVideoPredictsOnTheGpu) {
   if (!gpu_available()) GTEST_SKIP() << "no CUDA device (or a build without CUDA): CUDA tests skipped";
   if (!fs::exists(kModel)) GTEST_SKIP() << kModel << " not found";
   const WristModel model = WristModel::load(kModel);
-  std::string video;
-  fs::path inflated;
+  std::unique_ptr<sasl_test::PlainClip> clip_file;  // the first real clip readable here
   for (const fs::path& clip : real_clips()) {
     try {
-      if (ends_with(clip.string(), ".gz")) {
-        inflated = inflate(clip, "analyse");
-        video = inflated.string();
-      } else {
-        video = clip.string();
-      }
-      open_video(video);
+      auto plain = std::make_unique<sasl_test::PlainClip>(clip, "analyse");
+      open_video(plain->path());
+      clip_file = std::move(plain);
       break;
     } catch (const Error&) {
-      if (!inflated.empty()) fs::remove(inflated);
-      inflated.clear();
-      video.clear();
     }
   }
-  struct RemoveAtEnd {
-    fs::path path;
-    ~RemoveAtEnd() {
-      std::error_code ec;
-      if (!path.empty()) fs::remove(path, ec);
-    }
-  } remove_inflated{inflated};
-  if (video.empty()) GTEST_SKIP() << "no real clip readable";
+  if (!clip_file) GTEST_SKIP() << "no real clip readable";
+  const std::string& video = clip_file->path();
   ExtractionParams p = model.extraction;
   if (p.cascade.empty()) p.cascade = cascade_file();
   AnalysisOptions o;

@@ -41,6 +41,7 @@
 #include "sasl/model.hpp"
 #include "sasl/stages.hpp"
 #include "sasl/video.hpp"
+#include "clips.hpp"
 #include "test_paths.hpp"
 
 using namespace sasl;
@@ -52,13 +53,7 @@ namespace {
 const std::string kModel = sasl_test::source_dir() + "/models/default.saslmodel";
 const std::string kCascade = SASL_TEST_CASCADE;
 
-std::vector<cv::Mat> read_frames(const std::string& path, int limit = 1 << 30) {
-  std::vector<cv::Mat> frames;
-  auto src = open_video(path);
-  cv::Mat f;
-  while (static_cast<int>(frames.size()) < limit && src->next(f)) frames.push_back(f.clone());
-  return frames;
-}
+using sasl_test::read_frames;
 
 // The real clips OpenCV can read here, sorted.
 std::vector<std::string> real_clips() {

@@ -19,7 +19,6 @@
 // synthetic clips made here from the astronaut photograph (SASL_ASTRONAUT_PNG, or astronaut.png in
 // $SASL_CUDA_CLIPS).
 #include <gtest/gtest.h>
-#include <unistd.h>
 
 #include <algorithm>
 #include <chrono>
@@ -27,7 +26,6 @@
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
-#include <fstream>
 #include <map>
 #include <random>
 #include <set>
@@ -43,18 +41,18 @@
 #include "sasl/params.hpp"
 #include "sasl/stages.hpp"
 #include "sasl/video.hpp"
+#include "clips.hpp"
 #include "test_paths.hpp"
 
 #ifdef SASL_HAVE_CUDA
 #include "sasl/cuda_backend.hpp"
 #endif
 #include "sasl/detail/pixel_ops.hpp"  // px::block_mean: the area kernel's arithmetic, for the mismatch report
-#ifdef SASL_HAVE_ZLIB
-#include <zlib.h>
-#endif
 
 using namespace sasl;
 namespace fs = std::filesystem;
+using sasl_test::clip_name;
+using sasl_test::read_clip;
 
 namespace {
 
@@ -71,86 +69,6 @@ struct Clip {
   std::vector<cv::Mat> frames;
 };
 
-bool ends_with(const std::string& s, const std::string& suffix) {
-  return s.size() >= suffix.size() && s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
-}
-
-std::vector<fs::path> data_dirs() {
-  std::vector<fs::path> dirs;
-  if (!sasl_test::carried_dir().empty()) dirs.emplace_back(sasl_test::carried_dir());
-  std::vector<fs::path> out;
-  std::set<std::string> seen;
-  for (const auto& d : dirs) {
-    std::error_code ec;
-    if (!fs::is_directory(d, ec)) continue;
-    const std::string key = fs::weakly_canonical(d, ec).string();
-    if (seen.insert(key).second) out.push_back(d);
-  }
-  return out;
-}
-
-std::vector<cv::Mat> read_frames(const std::string& path) {
-  std::vector<cv::Mat> frames;
-  auto src = open_video(path);
-  cv::Mat f;
-  while (src->next(f)) frames.push_back(f.clone());
-  return frames;
-}
-
-// .y4m.gz: inflated to a temporary .y4m first (the reader wants a plain file).
-std::vector<cv::Mat> read_clip(const fs::path& path) {
-  const std::string p = path.string();
-  if (!ends_with(p, ".gz")) return read_frames(p);
-#ifdef SASL_HAVE_ZLIB
-  const fs::path tmp = fs::temp_directory_path() /
-                       ("sasl_cuda_" + std::to_string(getpid()) + "_" + path.stem().string());  // stem keeps ".y4m"
-  gzFile in = gzopen(p.c_str(), "rb");
-  if (!in) throw Error("cannot open '" + p + "'");
-  {
-    std::ofstream out(tmp, std::ios::binary);
-    std::vector<char> buf(1 << 20);
-    int n;
-    while ((n = gzread(in, buf.data(), static_cast<unsigned>(buf.size()))) > 0) out.write(buf.data(), n);
-    gzclose(in);
-    if (n < 0) throw Error("corrupt '" + p + "'");
-  }
-  try {
-    auto frames = read_frames(tmp.string());
-    fs::remove(tmp);
-    return frames;
-  } catch (...) {
-    fs::remove(tmp);
-    throw;
-  }
-#else
-  throw Error("'" + p + "' is gzip-compressed and this build has no zlib");
-#endif
-}
-
-std::string clip_name(const fs::path& p) {
-  std::string n = p.filename().string();
-  for (const char* ext : {".gz", ".y4m", ".mp4"})
-    if (ends_with(n, ext)) n = n.substr(0, n.size() - std::string(ext).size());
-  return n;
-}
-
-// Files under the data folders whose names start with prefix ("real_", "procedural_").
-std::vector<fs::path> generated_files(const std::string& prefix) {
-  std::vector<fs::path> out;
-  std::set<std::string> names;
-  for (const auto& d : data_dirs()) {
-    std::vector<fs::path> here;
-    for (const auto& e : fs::directory_iterator(d)) {
-      const std::string n = e.path().filename().string();
-      if (n.rfind(prefix, 0) == 0 && (ends_with(n, ".y4m") || ends_with(n, ".y4m.gz"))) here.push_back(e.path());
-    }
-    std::sort(here.begin(), here.end());
-    for (const auto& p : here)
-      if (names.insert(clip_name(p)).second) out.push_back(p);
-  }
-  return out;
-}
-
 // The default cascade where Debian installs it, else the copy in $SASL_CUDA_CLIPS (a GPU host
 // without opencv-data; test_paths.hpp).
 std::string cascade_file() { return sasl_test::default_cascade(); }
@@ -162,7 +80,7 @@ ExtractionParams with_cascade(ExtractionParams p) {
 
 cv::Mat astronaut() {
   cv::Mat img = cv::imread(SASL_ASTRONAUT_PNG);
-  for (const auto& d : data_dirs()) {
+  for (const auto& d : sasl_test::carried_dirs()) {
     if (!img.empty()) break;
     img = cv::imread((d / "astronaut.png").string());
   }
@@ -524,7 +442,7 @@ TEST(CudaBackend, OfferedOnlyWithADeviceElseAClearError) {
 // and the batch modes "differed" on exactly those frames. Needs no GPU.
 TEST(CudaEquivalence, CpuResultsDoNotDependOnStageImages) {
   Clip clip;
-  for (const auto& f : generated_files("real_"))
+  for (const auto& f : sasl_test::carried_clips("real_"))
     if (clip_name(f) == "real_asl_soup_320x240") {
       clip.name = clip_name(f);
       clip.frames = read_clip(f);
@@ -701,18 +619,7 @@ TEST(CudaKernels, GeneralAreaResizeMatchesOpenCv) {
 
 TEST(CudaEquivalence, RealClipsEveryPreset) {
   SKIP_WITHOUT_GPU();
-  std::vector<fs::path> files = generated_files("real_");
-  std::set<std::string> have;
-  for (const auto& f : files) have.insert(clip_name(f).substr(5));  // "real_" + stem
-  const std::string shared = sasl_test::real_dir();
-  std::error_code ec;
-  if (!shared.empty() && fs::is_directory(shared, ec)) {
-    std::vector<fs::path> mp4;
-    for (const auto& e : fs::directory_iterator(shared))
-      if (e.path().extension() == ".mp4" && !have.count(e.path().stem().string())) mp4.push_back(e.path());
-    std::sort(mp4.begin(), mp4.end());
-    files.insert(files.end(), mp4.begin(), mp4.end());
-  }
+  const std::vector<fs::path> files = sasl_test::real_clips();
   int clips = 0;
   for (const auto& f : files) {
     Clip clip;
@@ -735,7 +642,7 @@ TEST(CudaEquivalence, RealClipsEveryPreset) {
 TEST(CudaEquivalence, GeneratedClipsEveryPreset) {
   SKIP_WITHOUT_GPU();
   int clips = 0;
-  for (const auto& f : generated_files("procedural_")) {
+  for (const auto& f : sasl_test::carried_clips("procedural_")) {
     Clip clip;
     clip.name = clip_name(f);
     clip.frames = read_clip(f);
@@ -789,8 +696,8 @@ TEST(CudaEquivalence, ParameterVariants) {
 // procedural clips: the faces it finds must be the host cascade's on at least 99% of frames.
 TEST(CudaEquivalence, GpuFaceDetector) {
   SKIP_WITHOUT_GPU();
-  std::vector<fs::path> files = generated_files("real_");
-  const auto procedural = generated_files("procedural_");
+  std::vector<fs::path> files = sasl_test::carried_clips("real_");
+  const auto procedural = sasl_test::carried_clips("procedural_");
   files.insert(files.end(), procedural.begin(), procedural.end());
   if (files.empty()) GTEST_SKIP() << "no .y4m clips in $SASL_CUDA_CLIPS (tools/gpu-host/make_data.sh)";
   g_gpu_faces = true;

@@ -11,13 +11,10 @@
 
 #include <gtest/gtest.h>
 
-#include <unistd.h>
-
 #include <algorithm>
 #include <cstdlib>
 #include <cstring>
 #include <filesystem>
-#include <fstream>
 #include <random>
 #include <set>
 #include <string>
@@ -33,11 +30,8 @@
 #include "sasl/error.hpp"
 #include "sasl/extract.hpp"
 #include "sasl/video.hpp"
+#include "clips.hpp"
 #include "test_paths.hpp"
-
-#ifdef SASL_HAVE_ZLIB
-#include <zlib.h>
-#endif
 
 #if __has_include(<cuda_runtime.h>)
 #include <cuda_runtime.h>
@@ -79,55 +73,22 @@ std::vector<fs::path> clip_dirs() {
   return dirs;
 }
 
-bool ends_with(const std::string& s, const std::string& tail) {
-  return s.size() >= tail.size() && s.compare(s.size() - tail.size(), tail.size(), tail) == 0;
-}
+using sasl_test::clip_key;
+using sasl_test::ends_with;
 
-// The same clip under any of its names: "real_x.y4m.gz", "x.y4m" and "x.mp4" are all "x".
-std::string clip_key(const fs::path& p) {
-  std::string n = p.filename().string();
-  for (const char* ext : {".gz", ".y4m", ".mp4"})
-    if (ends_with(n, ext)) n.resize(n.size() - std::strlen(ext));
-  if (n.rfind("real_", 0) == 0) n = n.substr(5);
-  return n;
-}
-
-// Opens a clip; a .y4m.gz is inflated to a temporary .y4m first. Empty when it cannot be read
-// here (an .mp4 without videoio, a .gz without zlib).
+// Up to per_clip frames of a clip, every `every`-th, in grey; a .y4m.gz is inflated to a temporary
+// .y4m first. Empty when it cannot be read here (an .mp4 without videoio, a .gz without zlib).
 std::vector<cv::Mat> clip_frames(const fs::path& clip, int every, int per_clip) {
   std::vector<cv::Mat> out;
-  std::string path = clip.string();
-  fs::path temporary;
-  if (ends_with(path, ".gz")) {
-#ifdef SASL_HAVE_ZLIB
-    temporary = fs::temp_directory_path() / ("sasl_face_" + std::to_string(getpid()) + "_" + clip_key(clip) + ".y4m");
-    gzFile in = gzopen(path.c_str(), "rb");
-    if (!in) return out;
-    std::ofstream file(temporary, std::ios::binary);
-    std::vector<char> buf(1 << 16);
-    int n;
-    while ((n = gzread(in, buf.data(), static_cast<unsigned>(buf.size()))) > 0) file.write(buf.data(), n);
-    gzclose(in);
-    file.close();
-    path = temporary.string();
-#else
-    return out;
-#endif
-  }
   try {
-    auto source = sasl::open_video(path);
-    cv::Mat bgr;
-    for (int index = 0; static_cast<int>(out.size()) < per_clip && source->next(bgr); ++index) {
-      if (index % every != 0) continue;
+    for (const cv::Mat& bgr : sasl_test::read_clip(clip, per_clip, every)) {
       cv::Mat grey;
       cv::cvtColor(bgr, grey, cv::COLOR_BGR2GRAY);
       out.push_back(grey);
     }
   } catch (const sasl::Error&) {
-    out.clear();  // e.g. an .mp4 on a machine without videoio
+    out.clear();
   }
-  std::error_code ec;
-  if (!temporary.empty()) fs::remove(temporary, ec);
   return out;
 }
 

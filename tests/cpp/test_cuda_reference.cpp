@@ -21,6 +21,7 @@
 #include "sasl/params.hpp"
 #include "sasl/stages.hpp"
 #include "sasl/video.hpp"
+#include "clips.hpp"
 #include "test_paths.hpp"
 
 using namespace sasl;
@@ -111,15 +112,11 @@ std::vector<cv::Mat> synthetic_frames(cv::Size size, int count, unsigned seed) {
 }
 
 std::vector<cv::Mat> clip_frames(const std::string& path, int max_frames) {
-  std::vector<cv::Mat> frames;
   try {
-    auto src = open_video(path);
-    cv::Mat f;
-    while (static_cast<int>(frames.size()) < max_frames && src->next(f)) frames.push_back(f.clone());
+    return sasl_test::read_frames(path, max_frames);
   } catch (const Error&) {
-    frames.clear();  // no videoio here (or no file): the synthetic frames still run
+    return {};  // no videoio here (or no file): the synthetic frames still run
   }
-  return frames;
 }
 
 // Mask comparisons report how many pixels differ and on which frame first.
