@@ -252,7 +252,7 @@ def write_summary(video, args, out_dir, summary=None, error=None, seconds=None):
             os.remove(part)
 
 
-def settings(args):
+def param_settings(args):
     """The model and the parameter values every video of the run uses."""
     model = os.path.abspath(args.model) if args.model else bridge.default_model_path()
     values = bridge.preset_params(args.preset) if args.preset else bridge.model_params(model)
@@ -284,7 +284,7 @@ def write_outputs(video, stem, args, parts, result=None):
     scene = fresh_scene()
     s = scene.sasl
     s.video = os.path.abspath(video)
-    model, values = settings(args)
+    model, values = param_settings(args)
     s.model = model
     s.interpolation = args.interpolation
     settings.set_param_values(s.params, values)
@@ -318,7 +318,7 @@ def run_batch(args, out_dir):
         print(f"{os.path.basename(video)}: FAILED: {e}", flush=True)
         write_summary(video, args, out_dir, error=e)
 
-    model, values = settings(args)
+    model, values = param_settings(args)
     # The parameters as the panel would hold them (the property group's values), for every video.
     s = fresh_scene().sasl
     settings.set_param_values(s.params, values)
