@@ -230,8 +230,8 @@ def analyse(video, model_path, params, preset="", backend="cpu", progress=None, 
         raise NativeError(str(e)) from None
 
 
-def live_session(source, model_path, params, preset="", backend="cpu", realtime=True):
-    """A running live session (the module's LiveSession) over a camera index ("0"), a stream URL or
+def open_live(source, model_path, params, preset="", backend="cpu", realtime=True):
+    """Live analysis running (the module's LiveSession) over a camera index ("0"), a stream URL or
     a video file played at its own rate. Its latest(), latest_image(), take_results(), stats() and
     stop() do not wait on the analysis."""
     m = native()

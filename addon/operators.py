@@ -415,9 +415,9 @@ class SASL_OT_go_live(bpy.types.Operator):
         try:
             bridge.native()
             animate.targets(s)
-            session = bridge.live_session(live_source(s), resolve_model(context, s), param_values(s.params), s.preset,
+            analysis = bridge.open_live(live_source(s), resolve_model(context, s), param_values(s.params), s.preset,
                                           resolve_backend(self, s), realtime=self.realtime)
-            self._take = live.LiveTake(session, s, s.live_record, s.show_video)
+            self._take = live.LiveTake(analysis, s, s.live_record, s.show_video)
         except (bridge.NativeError, animate.AnimateError) as e:
             self.report({'ERROR'}, str(e))
             return {'CANCELLED'}

@@ -19,6 +19,14 @@ def split_column(layout):
     return layout.column()
 
 
+def figure_rows(box, figures, factor):
+    """A box of short rows, a name and its value each: fits the default sidebar width."""
+    for name, value in figures:
+        row = box.split(factor=factor)
+        row.label(text=name)
+        row.label(text=str(value))
+
+
 class SidebarPanel:
     """Where every SASL panel lives: 3D viewport > sidebar (N) > SASL."""
     bl_space_type = 'VIEW_3D'
@@ -59,11 +67,8 @@ class SASL_PT_main(SidebarPanel, bpy.types.Panel):
         if r.frames:
             box = layout.box()
             box.label(text=r.video, icon='FILE_MOVIE')
-            for name, value in (("Frames", r.frames), ("Processed", r.processed), ("Faces", r.faces),
-                                ("Held faces", r.held), ("Frames/s", f"{r.fps:.0f}")):
-                row = box.split(factor=0.55)
-                row.label(text=name)
-                row.label(text=str(value))
+            figure_rows(box, (("Frames", r.frames), ("Processed", r.processed), ("Faces", r.faces),
+                              ("Held faces", r.held), ("Frames/s", f"{r.fps:.0f}")), 0.55)
             if r.decoder and r.decoder != "none":
                 box.label(text=f"{r.decoder.capitalize()}: {r.decoded_changes} cells")
             for line in r.warnings.splitlines():
@@ -90,11 +95,8 @@ class SASL_PT_live(SidebarPanel, bpy.types.Panel):
         col.operator("sasl.stop_live", icon='SNAP_FACE')
         t = take._take.stats()
         box = self.layout.box()
-        for name, value in (("In", f"{t['capture_fps']:.1f} frames/s"), ("Analysed", f"{t['analysed_fps']:.1f} frames/s"),
-                            ("Dropped", str(t["dropped"])), ("Latency", f"{t['latency_median_ms']:.0f} ms")):
-            row = box.split(factor=0.45)
-            row.label(text=name)
-            row.label(text=value)
+        figure_rows(box, (("In", f"{t['capture_fps']:.1f} frames/s"), ("Analysed", f"{t['analysed_fps']:.1f} frames/s"),
+                          ("Dropped", t["dropped"]), ("Latency", f"{t['latency_median_ms']:.0f} ms")), 0.45)
 
 
 class SASL_PT_rig(SidebarPanel, bpy.types.Panel):

@@ -1,4 +1,4 @@
-"""A live take: the wrist targets follow a live session's newest answer, the newest analysed frame
+"""A live take: the wrist targets follow the live analysis's newest answer, the newest analysed frame
 is shown behind the avatar, and when recording every analysed frame is kept and keyed at the frame
 it was captured once the take ends. No UI here: the *Go live* operator drives a take from its timer."""
 import os
@@ -52,14 +52,14 @@ def percentile(values, q):
 class LiveTake:
     """One take: tick(now) from a timer, finish() once, when it ends."""
 
-    def __init__(self, session, settings, record, show_video=True):
-        self.session = session
+    def __init__(self, analysis, settings, record, show_video=True):
+        self.analysis = analysis
         self.scene_name = settings.id_data.name
         self.right, self.left = targets(settings)
         self.frame = avatar_frame(settings)
         self.record = record
         self.show_video = show_video
-        self.fps = session.fps
+        self.fps = analysis.fps
         self.rows = []          # every analysed frame's answer, when recording
         self.latencies = []     # s from a frame's capture to the targets' first move toward its answer
         self.sequence = 0       # the newest answer applied
@@ -85,8 +85,8 @@ class LiveTake:
         cam = scene.camera if scene is not None else None
         if cam is None or cam.type != 'CAMERA':
             return
-        w = min(IMAGE_WIDTH, self.session.width or IMAGE_WIDTH)
-        h = max(1, round(w * (self.session.height or 3) / (self.session.width or 4)))
+        w = min(IMAGE_WIDTH, self.analysis.width or IMAGE_WIDTH)
+        h = max(1, round(w * (self.analysis.height or 3) / (self.analysis.width or 4)))
         img = bpy.data.images.get(LIVE_IMAGE)
         if img is None or tuple(img.size) != (w, h):
             if img is not None:
@@ -108,10 +108,10 @@ class LiveTake:
         self.image = img
 
     def tick(self, now):
-        """Moves the targets toward the newest answer; returns False once the session has ended."""
+        """Moves the targets toward the newest answer; returns False once the analysis has ended."""
         dt = min(1.0 / self.fps, now - self.last_tick) if self.last_tick is not None else 1.0 / self.fps
         self.last_tick = now
-        r = self.session.latest()
+        r = self.analysis.latest()
         if r is not None and r["sequence"] != self.sequence:
             self.sequence = r["sequence"]
             if r["right_cell"] > 0 and r["left_cell"] > 0:
@@ -128,31 +128,31 @@ class LiveTake:
             obj.location = tuple(x + t * (y - x) for x, y in zip(a, b))
             if t >= 1.0:
                 del self.moves[name]
-        rows = self.session.take_results()
+        rows = self.analysis.take_results()
         if self.record:
             self.rows.extend(rows)
         if self.show_video and getattr(self, "image", None) is not None:
-            got = self.session.latest_image(self.image.size[0])
+            got = self.analysis.latest_image(self.image.size[0])
             if got is not None and got[0] != self.image_sequence:
                 self.image_sequence, pixels = got
                 if pixels.shape[0] * pixels.shape[1] == self.image.size[0] * self.image.size[1]:
                     self.image.pixels.foreach_set(pixels.ravel())
                     self.image.update()
-        return self.session.running
+        return self.analysis.running
 
     def stats(self):
-        s = self.session.stats()
+        s = self.analysis.stats()
         s["latency_median_ms"] = 1e3 * median(self.latencies)
         s["latency_p99_ms"] = 1e3 * percentile(self.latencies, 0.99)
         s["updates"] = len(self.latencies)
         return s
 
     def finish(self):
-        """Stops the session, puts the targets' keys back and, when recording, keys the take on them
+        """Stops the analysis, puts the targets' keys back and, when recording, keys the take on them
         (replacing their location keys, as an analysis does). Returns (stats, frames keyed)."""
-        self.session.stop()
+        self.analysis.stop()
         if self.record:
-            self.rows.extend(self.session.take_results())
+            self.rows.extend(self.analysis.take_results())
         stats = self.stats()
         for obj in (self.right, self.left):
             action = self.actions.get(obj.name)

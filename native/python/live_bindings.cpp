@@ -85,7 +85,7 @@ void bind_live(py::module_& m) {
              return d;
            })
       .def("stop", &LiveSession::stop, py::call_guard<py::gil_scoped_release>(),
-           "Ends the session and releases the source (also when the object goes away)")
+           "Ends the analysis and releases the source (also when the object goes away)")
       .def_property_readonly("running", &LiveSession::running)
       .def_property_readonly("fps", &LiveSession::fps)
       .def_property_readonly("width", &LiveSession::width)

@@ -78,7 +78,7 @@ double quantile_of(std::vector<double> v, double q) {
 
 }  // namespace
 
-// Shared by the session and its two threads: a capture thread blocked in a device's read cannot
+// Shared by the LiveSession and its two threads: a capture thread blocked in a device's read cannot
 // be interrupted, so stop() lets it go (detached) and it ends at its next frame, keeping the state
 // alive until then.
 struct LiveSession::State {

@@ -119,3 +119,30 @@ def scene_state(pkg, scene=None):
 
 def diff_states(a, b):
     return [k for k in a if a[k] != b[k]]
+
+
+def run_in_window(steps, report, out_path, before_quit=None):
+    """Drives a window test (not background mode): `steps` is a generator whose every value is the
+    time to wait in Blender's event loop before its next step (modal operators and drawing run only
+    while the loop does). An exception is recorded in report["errors"]. At the end the report is
+    written to out_path as JSON (atomically) and Blender quits; Blender's exit code is 1 after any
+    Esc press, so the file, not the exit code, carries the result."""
+    import json
+    import traceback
+
+    def run():
+        try:
+            return next(steps)
+        except StopIteration:
+            pass
+        except Exception:
+            report["errors"].append(traceback.format_exc())
+        tmp = out_path + ".part"
+        with open(tmp, "w") as f:
+            json.dump(report, f, indent=1)
+        os.replace(tmp, out_path)
+        if before_quit is not None:
+            before_quit()
+        bpy.ops.wm.quit_blender()
+        return None
+    bpy.app.timers.register(run, first_interval=2.0)

@@ -8,11 +8,9 @@ Run under a display with xdotool: blender --factory-startup -P this.py -- VIDEO 
 Writes OUT.json ({"trials": [...], "camera_view": {...}, "errors": [...]}); the pytest side judges it.
 Blender's own exit code is 1 after any Esc press (it remembers the key as a break request), so the
 file, not the exit code, carries the result."""
-import json
 import os
 import sys
 import time
-import traceback
 
 import bpy
 import numpy as np
@@ -158,27 +156,4 @@ def steps():
     yield from camera_view_check()
 
 
-def write_and_quit():
-    tmp = out_path + ".part"
-    with open(tmp, "w") as f:
-        json.dump(report, f, indent=1)
-    os.replace(tmp, out_path)
-    bpy.ops.wm.quit_blender()
-
-
-def make_runner():
-    gen = steps()
-
-    def run():
-        try:
-            return next(gen)
-        except StopIteration:
-            pass
-        except Exception:
-            report["errors"].append(traceback.format_exc())
-        write_and_quit()
-        return None
-    return run
-
-
-bpy.app.timers.register(make_runner(), first_interval=2.0)
+common.run_in_window(steps(), report, out_path)

@@ -8,11 +8,9 @@ viewport drawing the avatar in its camera view with the sidebar's Live panel ope
 
 Run under a display: blender --factory-startup -P this.py -- VIDEO OUT.json
 Writes OUT.json before the quit; the pytest side judges it and Blender's exit."""
-import json
 import os
 import sys
 import time
-import traceback
 
 import bpy
 
@@ -108,28 +106,5 @@ def steps():
     yield 1.0
 
 
-def write_and_quit():
-    tmp = out_path + ".part"
-    with open(tmp, "w") as f:
-        json.dump(report, f, indent=1)
-    os.replace(tmp, out_path)
-    print("window_live: quitting with a take running", flush=True)
-    bpy.ops.wm.quit_blender()
-
-
-def make_runner():
-    gen = steps()
-
-    def run():
-        try:
-            return next(gen)
-        except StopIteration:
-            pass
-        except Exception:
-            report["errors"].append(traceback.format_exc())
-        write_and_quit()
-        return None
-    return run
-
-
-bpy.app.timers.register(make_runner(), first_interval=2.0)
+common.run_in_window(steps(), report, out_path,
+                     before_quit=lambda: print("window_live: quitting with a take running", flush=True))

@@ -4,10 +4,8 @@ compare the thumbnail's pixels with each stage image's own.
 
 Run under a display: blender --factory-startup -P this.py -- VIDEO OUT.json
 Writes OUT.json ({"frames": [...], "errors": [...]}); the pytest side judges it."""
-import json
 import os
 import sys
-import traceback
 
 import bpy
 import numpy as np
@@ -81,27 +79,4 @@ def steps():
         report["thumbnails_differ_by"] = float(np.abs(shown[0] - shown[1]).mean())
 
 
-def write_and_quit():
-    tmp = out_path + ".part"
-    with open(tmp, "w") as f:
-        json.dump(report, f, indent=1)
-    os.replace(tmp, out_path)
-    bpy.ops.wm.quit_blender()
-
-
-def make_runner():
-    gen = steps()
-
-    def run():
-        try:
-            return next(gen)
-        except StopIteration:
-            pass
-        except Exception:
-            report["errors"].append(traceback.format_exc())
-        write_and_quit()
-        return None
-    return run
-
-
-bpy.app.timers.register(make_runner(), first_interval=2.0)
+common.run_in_window(steps(), report, out_path)

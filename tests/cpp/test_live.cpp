@@ -1,4 +1,4 @@
-// The live session's threads around a source that stalls: the answer of the frames so far stays at
+// LiveSession's threads around a source that stalls: the answer of the frames so far stays at
 // hand, and stop() returns though the source's read does not.
 #include <gtest/gtest.h>
 

@@ -36,6 +36,32 @@ def run_blender(script, *args, blend=None, env=None):
     return r.stdout
 
 
+def run_in_xvfb(script, args, out, tools=("Xvfb", "xdotool")):
+    """A window test: `script` under Blender with its window on a virtual display (Xvfb), at the
+    default layout (1920x1080); returns (the JSON report it wrote to `out`, the finished process)."""
+    import json
+    import random
+    import time
+    for tool in tools:
+        if not shutil.which(tool):
+            pytest.skip(f"{tool} not installed (the README's test command installs it)")
+    display = f":{random.randint(200, 900)}"
+    xvfb = subprocess.Popen(["Xvfb", display, "-screen", "0", "1920x1080x24", "-nolisten", "tcp"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        time.sleep(2)
+        r = subprocess.run(["blender", "--factory-startup", "-P", str(SCRIPTS / script), "--", *map(str, args), str(out)],
+                           capture_output=True, text=True, timeout=600, env=module_env(DISPLAY=display))
+    finally:
+        xvfb.terminate()
+        xvfb.wait(10)
+    assert out.exists(), r.stdout[-3000:] + r.stderr[-3000:]
+    report = json.loads(out.read_text())
+    print(json.dumps(report, indent=1)[:6000])
+    assert not report["errors"], report["errors"]
+    return report, r
+
+
 def test_module_imports_and_analyses_in_blender():
     out = run_blender(ROOT / "tests" / "blender" / "test_module_in_blender.py", PYTHON_DIR,
                       real_clip("asl_soup_320x240.mp4"))
@@ -262,32 +288,13 @@ def test_window_esc_ends_the_run_at_once_and_the_camera_view_shows_the_video(tmp
     """In a real Blender window under Xvfb: Esc at three moments of a run (while the model loads,
     early, later) ends the operator in the Esc event itself with the scene unchanged; after a full
     run the camera view shows the video behind the avatar (its pixels follow the video frame)."""
-    import json
-    import random
-    for tool in ("Xvfb", "xdotool", "ffmpeg"):
-        if not shutil.which(tool):
-            pytest.skip(f"{tool} not installed (the README's test command installs it)")
+    if not shutil.which("ffmpeg"):
+        pytest.skip("ffmpeg not installed (the README's test command installs it)")
     demo = ROOT / "examples" / "demo_signer.mp4"
     long_clip = tmp_path / "demo_x20.mp4"  # 1,800 frames: long enough to catch the run going
     subprocess.run(["ffmpeg", "-v", "error", "-y", "-stream_loop", "19", "-i", str(demo), "-c", "copy",
                     str(long_clip)], check=True, timeout=120)
-    display = f":{random.randint(200, 400)}"
-    xvfb = subprocess.Popen(["Xvfb", display, "-screen", "0", "1920x1080x24", "-nolisten", "tcp"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        import time
-        time.sleep(2)
-        out = tmp_path / "window.json"
-        r = subprocess.run(["blender", "--factory-startup", "-P", str(SCRIPTS / "window_cancel.py"), "--",
-                            str(long_clip), str(out)], capture_output=True, text=True, timeout=600,
-                           env=module_env(DISPLAY=display))
-    finally:
-        xvfb.terminate()
-        xvfb.wait(10)
-    assert out.exists(), r.stdout[-3000:] + r.stderr[-3000:]
-    report = json.loads(out.read_text())
-    print(json.dumps(report, indent=1))
-    assert not report["errors"], report["errors"]
+    report, _ = run_in_xvfb("window_cancel.py", [long_clip], tmp_path / "window.json")
     assert len(report["trials"]) == 3
     for t in report["trials"]:
         where = f"Esc {t['delay_s']} s after the click"
@@ -305,27 +312,7 @@ def test_window_go_live_records_the_offline_keys_and_survives_quit(tmp_path):
     frame analysed the recorded keys are the offline analysis's (lead-in off) on 100 % of the frames;
     at the clip's own rate the take analyses frames and moves the targets; a take still running when
     Blender quits ends cleanly (no crash, no hang, exit code 0)."""
-    import json
-    import random
-    import time
-    clip = real_clip(SIGNER_CLIP)
-    if not shutil.which("Xvfb"):
-        pytest.skip("Xvfb not installed (the README's test command installs it)")
-    display = f":{random.randint(401, 600)}"
-    xvfb = subprocess.Popen(["Xvfb", display, "-screen", "0", "1920x1080x24", "-nolisten", "tcp"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        time.sleep(2)
-        out = tmp_path / "live.json"
-        r = subprocess.run(["blender", "--factory-startup", "-P", str(SCRIPTS / "window_live.py"), "--", str(clip),
-                            str(out)], capture_output=True, text=True, timeout=600, env=module_env(DISPLAY=display))
-    finally:
-        xvfb.terminate()
-        xvfb.wait(10)
-    assert out.exists(), r.stdout[-3000:] + r.stderr[-3000:]
-    report = json.loads(out.read_text())
-    print(json.dumps({k: v for k, v in report.items()}, indent=1)[:6000])
-    assert not report["errors"], report["errors"]
+    report, r = run_in_xvfb("window_live.py", [real_clip(SIGNER_CLIP)], tmp_path / "live.json", tools=("Xvfb",))
     every, own_rate = report["takes"]
     assert every["stats"]["dropped"] == 0 and every["stats"]["ended"] and every["rows"] == 133
     c = every["compare"]
@@ -344,28 +331,7 @@ def test_window_preview_thumbnail_follows_the_previewed_frame(tmp_path):
     """In a real Blender window under Xvfb (previews are drawn only there): the Preview panel's
     thumbnail after previewing frame 10, then frame 70, is each time the stage image of that frame,
     not the first one shown."""
-    import json
-    import random
-    import time
-    clip = real_clip(SIGNER_CLIP)
-    for tool in ("Xvfb", "xdotool"):
-        if not shutil.which(tool):
-            pytest.skip(f"{tool} not installed (the README's test command installs it)")
-    display = f":{random.randint(601, 800)}"
-    xvfb = subprocess.Popen(["Xvfb", display, "-screen", "0", "1920x1080x24", "-nolisten", "tcp"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        time.sleep(2)
-        out = tmp_path / "preview.json"
-        r = subprocess.run(["blender", "--factory-startup", "-P", str(SCRIPTS / "window_preview.py"), "--", str(clip),
-                            str(out)], capture_output=True, text=True, timeout=600, env=module_env(DISPLAY=display))
-    finally:
-        xvfb.terminate()
-        xvfb.wait(10)
-    assert out.exists(), r.stdout[-3000:] + r.stderr[-3000:]
-    report = json.loads(out.read_text())
-    print(json.dumps(report, indent=1))
-    assert not report["errors"], report["errors"]
+    report, _ = run_in_xvfb("window_preview.py", [real_clip(SIGNER_CLIP)], tmp_path / "preview.json")
     assert [f["frame"] for f in report["frames"]] == [10, 70]
     apart = report["thumbnails_differ_by"]
     assert apart > 0.03, "the thumbnail did not change with the frame"

@@ -1,4 +1,4 @@
-"""The live session (sasl.LiveSession, `sasl live`): a file played as a live source, its answers
+"""Live analysis (sasl.LiveSession, `sasl live`): a file played as a live source, its answers
 against the offline analysis, sources that end, fail or cannot be opened, dropping under load, and
 no thread left running after stop."""
 import os
@@ -70,7 +70,7 @@ def test_a_file_plays_at_its_own_rate_and_ends(core, model):
     latest = live.latest()
     assert latest["sequence"] == stats["analysed"] and latest["frame"] <= 40
     assert latest["result_time"] >= latest["capture_time"] > 0
-    assert abs(core.steady_seconds() - time.monotonic()) < 0.5  # one clock for Python and the session
+    assert abs(core.steady_seconds() - time.monotonic()) < 0.5  # one clock for Python and the native side
     live.stop()
     live.stop()  # idempotent
 
@@ -90,7 +90,7 @@ def test_sources_that_cannot_be_opened(core, model, tmp_path):
 
 def test_a_source_that_breaks_mid_take_keeps_what_was_analysed(core, model, tmp_path):
     """A file cut short in the middle of its data: the frames before the break are analysed and
-    kept, and the session ends (an error or the end of the source), never hangs."""
+    kept, and the analysis ends (an error or the end of the source), never hangs."""
     clip = real_clip(SIGNER_CLIP)
     data = clip.read_bytes()
     cut = tmp_path / "cut.mp4"
@@ -133,7 +133,7 @@ def test_start_stop_restart_leaves_no_thread(core, model):
         assert live.running
         live.stop()
         assert not live.running
-        assert threads_now() == before, "a live session's thread is still running after stop"
+        assert threads_now() == before, "a LiveSession thread is still running after stop"
     with core.LiveSession(str(clip), model) as live:
         time.sleep(0.2)
     assert not live.running and threads_now() == before

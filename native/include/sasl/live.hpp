@@ -42,19 +42,19 @@ struct LiveResult {
 
 struct LiveStats {
   int64_t captured = 0, analysed = 0, dropped = 0, processed = 0;
-  double seconds = 0;                  // since the session started
-  double capture_fps = 0, analysed_fps = 0;  // over the whole session
+  double seconds = 0;                  // since it started
+  double capture_fps = 0, analysed_fps = 0;  // since it started
   double latency_median_ms = 0, latency_p99_ms = 0;  // capture to answer, analysed frames
   bool running = false;  // the threads are working
   bool ended = false;    // the source has no more frames (a file's end, a closed stream)
-  std::string error;     // what stopped the session, when something did
+  std::string error;     // what stopped it, when something did
 };
 
 class LiveSession {
  public:
   // source: a camera index ("0"), a stream URL or a video file. Throws sasl::Error when it cannot be
   // opened or the model and parameters do not fit. model may be null (no cells: extraction only);
-  // it must outlive the session.
+  // it must outlive this object.
   LiveSession(const std::string& source, const WristModel* model, const ExtractionParams& params,
               const LiveOptions& options = {});
   // Any frame source (a file's is paced by options.realtime like a file's path).
